@@ -12,4 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Thin rclpy node shells around the ROS-free core."""
+"""
+Thin rclpy node shells around the ROS-free core.
+
+Importing the package limits BLAS to one thread first (gesture_node.blas_threads), before any
+node module loads numpy: every node executable comes through here.
+"""
+
+from gesture_node.blas_threads import limit_blas_threads
+
+limit_blas_threads()

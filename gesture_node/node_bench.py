@@ -1,0 +1,221 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The live graph as ``ros2 run`` starts it: each node in its own process, CPU per node.
+
+``microphone`` and ``gesture_generator`` are started by their console scripts (the
+executables ``ros2 run gesture_node NAME`` runs), with config/microphone.yaml and
+config/gesture.yaml as params files, on a free ROS domain. The microphone captures the monitor
+of a private PulseAudio null sink into which speech is played in a loop
+(graph_bench.PrivatePulseAudio); a probe in this process (graph_bench.Probe) notes when each
+gesture frame arrives. So unlike graph_bench, which runs the nodes in one ``gesture run``
+process, this measures what each node costs by itself, started the way users start it: the
+BLAS thread rule (gesture_node.blas_threads) included.
+
+Keys (``node_`` prefix): ``cpu_percent_<node>`` = utime + stime of its process over the
+measuring window per wall second (% of one core), ``cpu_percent_sum``; latency = arrival -
+stamp of gesture/body frames in the window (p50/p95/p99/max, ms), ``lookahead_ms`` (the
+algorithmic part, from the gesture node's diagnostics), ``frames_expected`` and
+``dropped_frames`` (15 Hz slots missing on any of the three gesture topics).
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+from gesture_node import graph_bench
+from gesture_node import rosenv
+from gesture_node.errors import GestureError
+
+PACKAGE = 'gesture_node'
+NODES = ('microphone', 'gesture_generator')
+PARAMS_FILES = {'microphone': 'microphone.yaml', 'gesture_generator': 'gesture.yaml'}
+SECONDS = {True: 20.0, False: 300.0}   # measured: quick, full
+WARMUP_S = graph_bench.WARMUP_S
+START_TIMEOUT_S = graph_bench.START_TIMEOUT_S
+
+
+def console_script(name):
+    """Path of node executable ``name``: the package's lib folder, this Python's bin, PATH."""
+    folders = []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        folders.append(os.path.join(get_package_prefix(PACKAGE), 'lib', PACKAGE))
+    except (ImportError, LookupError, OSError, ValueError):
+        pass
+    folders.append(os.path.dirname(sys.executable))
+    for folder in folders:
+        path = os.path.join(folder, name)
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    found = shutil.which(name)
+    if found is None:
+        raise GestureError(f'node bench: no {name} executable in {" or ".join(folders)} or on '
+                           'PATH (pip install -e . or colcon build installs it)')
+    return found
+
+
+def config_file(name):
+    """Path of config/NAME in the source tree or the installed share folder."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
+    folders = [here]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        folders.append(os.path.join(get_package_share_directory(PACKAGE), 'config'))
+    except (ImportError, LookupError, OSError, ValueError):
+        pass
+    for folder in folders:
+        if os.path.isfile(os.path.join(folder, name)):
+            return os.path.join(folder, name)
+    raise GestureError(f'node bench: config/{name} not found in {" or ".join(folders)}')
+
+
+def node_command(name, **parameters):
+    """Return the command line starting node ``name`` with its params file, ``parameters``."""
+    command = [console_script(name), '--ros-args', '--params-file',
+               config_file(PARAMS_FILES[name])]
+    for key, value in parameters.items():
+        command += ['-p', f'{key}:={value}']
+    return command
+
+
+def _latency_keys(arrivals, start, end):
+    times, stamps = arrivals[graph_bench.TOPICS[0]]
+    keep = (times >= start) & (times <= end)
+    latency = (times[keep] - stamps[keep]) * 1e3
+    keys = {}
+    for q in (50, 95, 99):
+        keys[f'node_latency_ms_p{q}'] = graph_bench._round(graph_bench._percentile(latency, q))
+    keys['node_latency_ms_max'] = graph_bench._round(
+        float(latency.max()) if latency.size else None)
+    return keys
+
+
+def run_node_bench(quick=True, model=None, speech=None, seconds=None, env_overrides=None):
+    """
+    Run microphone + gesture_generator as two processes; return the ``node_*`` keys.
+
+    ``seconds`` measured (default 20 quick, 300 full) after the first frame + WARMUP_S.
+    ``env_overrides``: extra variables for the node processes (e.g. OPENBLAS_NUM_THREADS to
+    see what the BLAS rule saves). GestureError when PulseAudio, an executable or the frames
+    are missing, or a node exits early.
+    """
+    seconds = SECONDS[bool(quick)] if seconds is None else float(seconds)
+    if not seconds > 0:
+        raise GestureError(f'node bench: seconds must be > 0, not {seconds!r}')
+    rosenv.configure_ros_environment()
+    domain_id = rosenv.free_domain_id()
+    env = dict(os.environ)
+    rosenv.configure_ros_environment(domain_id=domain_id, environ=env)
+    env.update(env_overrides or {})
+    with tempfile.TemporaryDirectory(prefix='gesture-node-bench-') as tmp:
+        model_path, model_text = graph_bench.bench_model(tmp, model)
+        samples, _ = graph_bench.speech_clip(speech)
+        _, long = graph_bench.write_speech(tmp, samples, START_TIMEOUT_S + WARMUP_S + seconds
+                                           + 10.0)
+        commands = {'microphone': node_command('microphone', device='pulse'),
+                    'gesture_generator': node_command('gesture_generator', mode='live',
+                                                      model=model_path)}
+        probe = graph_bench.Probe(domain_id)
+        try:
+            with graph_bench.PrivatePulseAudio() as pulse:
+                pulse.play(long)
+                measured = _measure(probe, commands, {**env, **pulse.env}, seconds, tmp)
+        finally:
+            probe.close()
+    cpu, arrivals, diagnostics, start, end = measured
+    _, gen = diagnostics.get('gesture: generator', ('', {}))
+    expected, received = graph_bench.frame_accounting(
+        {t: arrivals[t][1] for t in graph_bench.TOPICS})
+    result = {'node_bench_model': model_text, 'node_seconds': round(end - start, 1),
+              'node_lookahead_ms': graph_bench._number(gen, 'algorithmic_latency_ms'),
+              'node_frames_expected': int(expected),
+              'node_dropped_frames': int(expected - received),
+              'node_mfcc_gaps': graph_bench._count(gen, 'gaps'),
+              'node_env_overrides': dict(env_overrides or {})}
+    for name in NODES:
+        result[f'node_cpu_percent_{name}'] = graph_bench._round(cpu[name])
+    result['node_cpu_percent_sum'] = graph_bench._round(sum(cpu.values()))
+    result.update(_latency_keys(arrivals, start, end))
+    return result
+
+
+def _measure(probe, commands, env, seconds, folder):
+    """Start the nodes, measure them; return ({node: CPU %}, arrivals, diagnostics, window)."""
+    probe.reset()
+    procs, logs = {}, {}
+    try:
+        for name, command in commands.items():
+            logs[name] = os.path.join(folder, f'{name}.log')
+            with open(logs[name], 'w') as log:
+                procs[name] = subprocess.Popen(command, env=env, stdout=log,
+                                               stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while probe.frames_seen() == 0 and time.monotonic() < deadline and _alive(procs):
+            time.sleep(0.05)
+        if probe.frames_seen() == 0:
+            raise GestureError(f'node bench: no gesture frames ({_last_words(procs, logs)})')
+        time.sleep(WARMUP_S)
+        cpu0 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in procs.items()}
+        start = time.time()
+        while time.time() - start < seconds and _alive(procs):
+            time.sleep(0.1)
+        if not _alive(procs):
+            raise GestureError(f'node bench: a node exited early ({_last_words(procs, logs)})')
+        cpu1 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in procs.items()}
+        end = time.time()
+    finally:
+        for proc in procs.values():
+            graph_bench._stop(proc)
+        time.sleep(graph_bench.DRAIN_S)
+    cpu = {n: 100.0 * (cpu1[n] - cpu0[n]) / (end - start) for n in procs}
+    arrivals, diagnostics = probe.snapshot()
+    return cpu, arrivals, diagnostics, start, end
+
+
+def _alive(procs):
+    return all(p.poll() is None for p in procs.values())
+
+
+def _last_words(procs, logs):
+    words = []
+    for name, proc in procs.items():
+        with open(logs[name], errors='replace') as f:
+            lines = f.read().strip().splitlines()
+        state = 'running' if proc.poll() is None else f'exited {proc.returncode}'
+        words.append(f'{name} {state}: {(lines or ["no output"])[-1].strip()}')
+    return '; '.join(words)
+
+
+def main(argv=None):
+    """``python -m gesture_node.node_bench [SECONDS] [VAR=VALUE ...]``: print the keys."""
+    import json
+    argv = sys.argv[1:] if argv is None else list(argv)
+    seconds = float(argv[0]) if argv else None
+    overrides = dict(a.split('=', 1) for a in argv[1:])
+    try:
+        result = run_node_bench(quick=True, seconds=seconds, env_overrides=overrides)
+    except GestureError as e:
+        print(f'node bench: error: {e}', file=sys.stderr)
+        return 1
+    print(json.dumps(result, indent=2, sort_keys=True))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
