@@ -34,7 +34,7 @@ import soundfile
 
 from gesture_node import clips, frames, skeleton
 from gesture_node.errors import GestureError
-from gesture_node.synth import corpus, motion, speech, texts, visemes
+from gesture_node.synth import corpus, motion, room, speech, texts, visemes
 
 pytestmark = pytest.mark.skipif(shutil.which('espeak-ng') is None,
                                 reason='espeak-ng is not installed (apt install espeak-ng)')
@@ -120,18 +120,10 @@ def test_jaw_open_follows_the_loudness(loaded):
         assert r > 0.5, f'{clip.meta["subject"]}: r(jawOpen, loudness) = {r:.2f}'
 
 
-def silences(audio, rate, min_s):
-    """[(start, end)] seconds of runs of digital near-silence longer than ``min_s``."""
-    quiet = envelope(audio, rate, int(audio.size * frames.FPS / rate)) < 1e-3
-    runs, start = [], None
-    for k, q in enumerate(np.append(quiet, False)):
-        if q and start is None:
-            start = k
-        elif not q and start is not None:
-            if (k - start) / frames.FPS >= min_s:
-                runs.append((start / frames.FPS, k / frames.FPS))
-            start = None
-    return runs
+def silences(clip, min_s):
+    """[(start, end)] seconds between the clip's speech intervals, longer than ``min_s``."""
+    edges = [0.0] + [t for ab in clip.meta['speech_intervals'] for t in ab] + [clip.duration]
+    return [(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_s and a > 0]
 
 
 def test_body_rests_within_half_a_second_of_silence(loaded):
@@ -145,7 +137,7 @@ def test_body_rests_within_half_a_second_of_silence(loaded):
                                   axis=-1).max(axis=(1, 2))
         head = np.degrees(np.linalg.norm(seq.head_rotation, axis=1))
         t = np.arange(len(seq)) / frames.FPS
-        for a, b in silences(clip.audio, clip.sample_rate, 1.2):
+        for a, b in silences(clip, 1.2):
             # from 0.5 s after the speech stops until the next preparation (0.4 s) begins
             rest = (t >= a + 0.5) & (t <= b - motion.PREPARE_S - 1 / frames.FPS)
             if not rest.any():
@@ -329,3 +321,56 @@ def test_clip_plan_covers_the_minutes():
         assert all(10.0 <= d <= 40.0 for d in plan)
         assert sum(plan) == pytest.approx(minutes * 60)
     assert corpus.plan_clips(0.1, 0) == [10.0]
+
+
+def _level_db(x):
+    return 20 * np.log10(np.sqrt(np.mean(np.asarray(x, np.float64) ** 2)) + 1e-12)
+
+
+def _tone_with_pause(rate=16000):
+    t = np.arange(rate) / rate
+    tone = 0.1 * np.sin(2 * np.pi * 440 * t)
+    return np.concatenate([tone, np.zeros(rate), tone]).astype(np.float32)
+
+
+def test_room_noise_floor_sits_at_the_snr_below_speech():
+    rate, x = 16000, _tone_with_pause()
+    chain = {'reverb': None, 'band': None, 'gain_db': None,
+             'noise': {'snr_db': 30.0, 'beta': 1, 'hum_hz': None}}
+    y = room.apply(x, rate, chain, np.random.default_rng(0))
+    speech_db, pause_db = _level_db(y[:rate]), _level_db(y[rate + 2000:2 * rate - 2000])
+    assert abs(speech_db - (-20.0)) < 1.0            # the training format's level
+    assert abs((speech_db - pause_db) - 30.0) < 1.5  # the noise floor, 30 dB down
+    clean = room.apply(x, rate, dict(chain, noise=None), np.random.default_rng(0))
+    assert _level_db(clean[rate + 2000:2 * rate - 2000]) < -200   # no chain, no noise
+
+
+def test_room_reverb_band_and_gain():
+    rate, x = 16000, _tone_with_pause()
+    rng = np.random.default_rng(1)
+    dry = {'reverb': None, 'band': None, 'noise': None, 'gain_db': None}
+    wet = room.apply(x, rate, dict(dry, reverb={'rt60_s': 0.5, 'wet': 0.5}), rng)
+    tail = wet[rate + 800:rate + 2400]          # 50-150 ms after the tone stops
+    assert -60 < _level_db(tail) < -25           # the room rings on, then decays
+    assert _level_db(wet[rate + 12000:2 * rate]) < _level_db(tail) - 20
+    t = np.arange(rate) / rate
+    low = (0.1 * np.sin(2 * np.pi * 60 * t) + 0.1 * np.sin(2 * np.pi * 1000 * t)).astype(
+        np.float32)
+    band = room.apply(low, rate, dict(dry, band={'highpass_hz': 250, 'lowpass_hz': 3400}), rng)
+    spectrum = np.abs(np.fft.rfft(band))
+    assert spectrum[60] < 0.1 * spectrum[1000]    # 1 Hz bins: 60 Hz is cut, 1 kHz passes
+    quiet = room.apply(x, rate, dict(dry, gain_db=-10.0), rng)
+    assert abs(_level_db(quiet[:rate]) - (-30.0)) < 1.0
+
+
+def test_room_chain_is_drawn_from_the_seed_and_recorded(loaded):
+    a, b = (room.draw(np.random.default_rng([3, 4])) for _ in range(2))
+    assert a == b
+    json.dumps(a)
+    chains = [room.draw(np.random.default_rng([0, i])) for i in range(200)]
+    assert 0.7 < np.mean([c['noise'] is not None for c in chains]) < 0.97
+    assert 0.3 < np.mean([c['reverb'] is not None for c in chains]) < 0.7
+    manifest, clip_list = loaded
+    assert manifest['audio']['recording_chain']['noise']['snr_db'] == list(room.SNR_DB)
+    for clip in clip_list:
+        assert set(clip.meta['recording']) == {'reverb', 'band', 'noise', 'gain_db'}

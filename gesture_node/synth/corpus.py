@@ -42,7 +42,7 @@ import numpy as np
 from gesture_node import audio as audio_io
 from gesture_node import clips, frames
 from gesture_node.errors import GestureError
-from gesture_node.synth import motion, speech, texts, visemes
+from gesture_node.synth import motion, room, speech, texts, visemes
 
 SAMPLE_RATE = audio_io.DEFAULT_RATE     # 16 kHz, the training format
 CLIP_SECONDS = (10.0, 40.0)
@@ -149,6 +149,8 @@ def make_clip(seed, index, target_s):
     seq = performance.sequence
     loud = motion.loudness_envelope(audio, SAMPLE_RATE, n_frames)
     jaw = seq.face[:, frames.FACE['jawOpen']]
+    recording = room.draw(rng)
+    heard = room.apply(audio, SAMPLE_RATE, recording, rng)
     meta = {
         'subject': f'synth-{voice["voice"]}', 'source': 'gesture_node synth-corpus',
         'licence': LICENCE, 'seed': [int(seed), int(index)], 'speaker': voice,
@@ -158,9 +160,9 @@ def make_clip(seed, index, target_s):
                   for on, apex, amp, sides in performance.beats],
         'accents': [[round(t, 3), round(s, 3)] for t, s in performance.accents],
         'blinks': [round(t, 4) for t in performance.blinks],
-        'espeak_ng': engine.version,
+        'espeak_ng': engine.version, 'recording': recording,
     }
-    clip = clips.Clip(seq, audio, SAMPLE_RATE, meta=meta)
+    clip = clips.Clip(seq, heard, SAMPLE_RATE, meta=meta)
     unknown = sorted({p.name for p in phonemes if visemes.viseme_class(p.name) is None})
     summary = {
         'duration': clip.duration, 'voice': voice['voice'], 'style': style.name,
@@ -299,7 +301,10 @@ def _manifest(summaries, minutes, seed):
         'audio': {
             'sample_rate': SAMPLE_RATE,
             'processing': 'espeak-ng at 22050 Hz -> gesture_node.audio.resample (polyphase) -> '
-                          'gesture_node.audio.normalize_loudness (active speech at -20 dBFS)',
+                          'gesture_node.audio.normalize_loudness (active speech at -20 dBFS); '
+                          'the teacher hears this clean speech; the clip stores it as heard '
+                          'through a random recording chain (gesture_node.synth.room)',
+            'recording_chain': room.describe(),
         },
         'speech': {
             'synthesiser': 'espeak-ng (libespeak-ng via ctypes; same samples as espeak-ng -w)',

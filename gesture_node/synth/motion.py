@@ -32,7 +32,10 @@ speech's own timing. All numbers below are module constants and go into dataset.
   torso, < 1 degree) and breathing (chest pitch and shoulder lift at 0.2-0.3 Hz) never stop.
 * Gesture space: per phrase the arms lift into a hold (shoulder flexion, abduction, elbow
   flexion, internal rotation, supination) whose height is drawn from the style; the idle hand
-  of one-handed styles holds lower.
+  of one-handed styles holds lower. While speaking the hold drifts slowly (smoothed noise of
+  ``DRIFT_DEG``), as real hands wander between beats. The sizes were raised in 2026-12 after
+  the first teacher moved the arms at 0.30 m/s mean (keypoint L1div 0.044) against 0.71 m/s
+  (0.11) for the BEAT2 speaker.
 * Beats: on vowels with primary lexical stress (espeak-ng's lexicon), at most one per
   ``min_gap`` and with the style's probability: preparation (hand rises, peak 150 ms before
   the apex), stroke (fast down to the apex), retraction (back to the hold within 300 ms). The
@@ -51,6 +54,7 @@ speech's own timing. All numbers below are module constants and go into dataset.
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from gesture_node import frames, skeleton
@@ -60,8 +64,10 @@ MERGE_GAP_S = 0.6         # pauses shorter than this keep the gesture hold
 PREPARE_S = 0.4           # activation rises over this before speech
 RELEASE_S = 0.45          # ... and falls to rest over this after speech
 APEX_LEAD_S = (0.0, 0.1)  # stroke apex this long before the stressed vowel's onset
-STROKE_DEG = 12.0         # elbow: stroke extension at amplitude 1
-PREPARE_DEG = 18.0        # elbow: preparation lift at amplitude 1
+STROKE_DEG = 20.0         # elbow: stroke extension at amplitude 1
+PREPARE_DEG = 28.0        # elbow: preparation lift at amplitude 1
+DRIFT_DEG = (8.0, 6.0, 12.0, 15.0)  # hold drift while speaking: flex, abduct, elbow, supinate
+DRIFT_SIGMA_S = 0.5       # Gaussian smoothing of the drift (slow wandering of the hands)
 NOD_DEG = 6.0
 ACCENT_SEMITONES = 2.0
 BLINK_S = (0.05, 0.1)     # closing, opening
@@ -314,10 +320,10 @@ def _arm_angles(side, t, h, per_phrase, intervals, beats, style, rng):
     relative = 1.0 if style.both_hands > 0.3 or side == style.dominant else style.idle_hold
     level = rng.uniform(*style.hold, n) * relative
     hold = per_phrase(np.stack([
-        level * np.radians(rng.uniform(15, 30, n)),     # shoulder flexion (forward)
-        np.radians(6 + 5 * level),                      # abduction
+        level * np.radians(rng.uniform(20, 40, n)),     # shoulder flexion (forward)
+        np.radians(6 + 10 * level),                     # abduction
         level * np.radians(rng.uniform(10, 25, n)),     # internal rotation
-        level * np.radians(rng.uniform(40, 65, n)),     # elbow flexion
+        level * np.radians(rng.uniform(45, 80, n)),     # elbow flexion
         level * np.radians(rng.uniform(-15, 45, n)),    # supination (palm up; < 0 down)
     ], axis=1).reshape(n, 5))
     up = np.zeros_like(t)
@@ -331,15 +337,25 @@ def _arm_angles(side, t, h, per_phrase, intervals, beats, style, rng):
         down += amplitude * bump(tau, -0.15, 0.0, 0.3)
         open_ = np.maximum(open_, min(1.0, amplitude) * bump(tau, -0.3, -0.02, 0.35))
     gate = h
+    drift = relative * h[:, None] * np.radians(DRIFT_DEG) * _slow_noise(len(t), 4, rng)
     return {
-        'flex': hold[:, 0] + gate * np.radians(6 * up - 4 * down),
-        'abduct': hold[:, 1],
+        'flex': hold[:, 0] + drift[:, 0] + gate * np.radians(10 * up - 7 * down),
+        'abduct': hold[:, 1] + drift[:, 1] + gate * np.radians(5 * up),
         'twist': hold[:, 2],
-        'elbow': hold[:, 3] + gate * np.radians(PREPARE_DEG * up - STROKE_DEG * down),
-        'supinate': hold[:, 4],
-        'wrist': gate * np.radians(-10 * up + 15 * down),
+        'elbow': hold[:, 3] + drift[:, 2] + gate * np.radians(PREPARE_DEG * up
+                                                              - STROKE_DEG * down),
+        'supinate': hold[:, 4] + drift[:, 3],
+        'wrist': gate * np.radians(-14 * up + 20 * down),
         'curl': REST_CURL - (REST_CURL - OPEN_CURL) * np.clip(gate * open_ + 0.3 * h, 0, 1),
     }
+
+
+def _slow_noise(n, k, rng, fps=frames.FPS):
+    """Return (n, k) unit-variance Gaussian noise smoothed over ``DRIFT_SIGMA_S``."""
+    sigma = DRIFT_SIGMA_S * fps
+    pad = int(4 * sigma)
+    x = gaussian_filter1d(rng.standard_normal((n + 2 * pad, k)), sigma, axis=0)[pad:pad + n]
+    return x / max(float(x.std()), 1e-9) if n > 1 else np.zeros((n, k))
 
 
 def _head_angles(t, h, per_phrase, intervals, accents, style, rng):
