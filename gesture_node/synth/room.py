@@ -82,7 +82,7 @@ def coloured_noise(n, beta, rng):
 
 
 def impulse_response(rate, rt60_s, rng):
-    """A room: 1 at t = 0, then exponentially decaying noise (-60 dB at ``rt60_s``), unit energy."""
+    """Return a reverberant tail: noise decaying to -60 dB at ``rt60_s``, unit energy."""
     n = int(rate * rt60_s)
     t = np.arange(n) / rate
     tail = rng.standard_normal(n) * 10.0 ** (-3.0 * t / rt60_s)
