@@ -68,9 +68,14 @@ def default_model_path():
 
 
 def _session(data, threads):
+    """Return an onnxruntime CPU session on ``threads`` intra-op threads that never spin."""
     options = ort.SessionOptions()
     options.intra_op_num_threads = int(threads)
     options.inter_op_num_threads = 1
+    # A node runs the network 15 times a second for a few ms: pool threads that spin between
+    # runs (onnxruntime's default) would burn a core for nothing.
+    options.add_session_config_entry('session.intra_op.allow_spinning', '0')
+    options.add_session_config_entry('session.inter_op.allow_spinning', '0')
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.log_severity_level = 3

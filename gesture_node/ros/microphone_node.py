@@ -30,6 +30,11 @@ When the device disappears (it fails to open, the stream ends, or no audio arriv
 ``stall_s``) the node keeps running, reports ERROR on /diagnostics and tries to reopen it
 every ``reconnect_s`` seconds, doubling up to ``reconnect_max_s``; it recovers when the device
 is back.
+
+Cost: the node wakes once per capture block (20 ms) and rclpy's executor is most of what a wake
+costs, so it spins a SingleThreadedExecutor (one callback group: threads would only add
+hand-offs) and refreshes the diagnostics values REPORT_S apart, or at once when the state
+changes. About 8 % of one core (node_bench), half of it the executor.
 """
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -41,6 +46,8 @@ from gesture_node.audio_source import LiveCapture
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
 from gesture_node.ros.shell import declare, Param, run_node
+
+REPORT_S = 0.25          # diagnostics values refreshed this often (published at 1 Hz)
 
 PARAMS = (
     Param('device', '', "PortAudio input device: name, index, or '' for the default ('pulse' "
@@ -87,6 +94,7 @@ class MicrophoneNode(Node):
                                                 callback_group=group)
         self.messages_sent = 0
         self._state = None
+        self._reported_at = None
         self.capture.start()
         period = min(values['block_ms'] / 1000.0, 0.02)
         self.timer = self.create_timer(period, self._tick, callback_group=group)
@@ -111,6 +119,11 @@ class MicrophoneNode(Node):
     def _report(self):
         c = self.capture
         changed = c.state != self._state
+        now = self._now()
+        if not changed and self._reported_at is not None and (
+                0.0 <= now - self._reported_at < REPORT_S):
+            return
+        self._reported_at = now
         if changed:
             log = self.get_logger()
             if c.state == 'lost':
@@ -140,7 +153,7 @@ class MicrophoneNode(Node):
 
 def main(args=None):
     """Run the microphone node."""
-    return run_node(MicrophoneNode, 'microphone', args, multithreaded=True)
+    return run_node(MicrophoneNode, 'microphone', args)
 
 
 if __name__ == '__main__':
