@@ -17,12 +17,15 @@ The ``gesture`` node: audio/mfcc -> gesture/body, gesture/hands, gesture/face, g
 
 A thin shell around gesture_node.gesture_stream.GestureStream. The audio/mfcc callback only
 decodes and queues the block; inference runs in its own MutuallyExclusiveCallbackGroup (woken
-by a guard condition), so a slow network run never makes the best-effort subscription drop
-messages. Every frame is published with the audio time it belongs to (the block's first-row
-stamp + k/15 s), never now(). gesture/markers shows each frame in RViz when the node clock
-reaches its stamp (scheduled frames are computed ahead of time). Diagnostics (1 Hz): frame
-rate, latency (publish time - stamp, p50/p95), compute per network run, mode, model, gaps,
-rejected blocks and late frames.
+by a guard condition), so in a multi-threaded executor (``gesture run``'s one-process graph) a
+slow network run never makes the best-effort subscription drop messages. ``main`` spins a
+SingleThreadedExecutor: a network run takes a few ms, the subscription's depth of MFCC_DEPTH
+blocks covers seconds of it, and rclpy's MultiThreadedExecutor cost a fifth more CPU (its wait
+loop and thread hand-offs; node_bench: 16.5 % -> 13 % of a core). Every frame is published
+with the audio time it belongs to (the block's first-row stamp + k/15 s), never now().
+gesture/markers shows each frame in RViz when the node clock reaches its stamp (scheduled
+frames are computed ahead of time). Diagnostics (1 Hz): frame rate, latency (publish time -
+stamp, p50/p95), compute per network run, mode, model, gaps, rejected blocks and late frames.
 """
 
 from collections import deque
@@ -239,7 +242,7 @@ class GestureNode(Node):
 
 def main(args=None):
     """Run the gesture node (exit status 1 with one line when the model is missing)."""
-    return run_node(GestureNode, 'gesture_generator', args, multithreaded=True)
+    return run_node(GestureNode, 'gesture_generator', args)
 
 
 if __name__ == '__main__':
