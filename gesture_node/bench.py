@@ -20,7 +20,9 @@ Everything runs pinned to one CPU core with one thread per library. The generato
 model of the bundled model's configuration (random weights: speed does not depend on them), run
 by onnxruntime and by torch eager in the same process, so the two are compared side by side.
 Peak RSS is measured in a fresh subprocess that runs only the inference path (onnxruntime, no
-torch), as a robot would.
+torch), as a robot would. Before pinning, the ROS 2 graph benchmarks run in processes of their
+own: graph_bench (live and scheduled graphs in one ``gesture run`` process each), node_bench
+(microphone and gesture_generator each in its own process, CPU per node) and robot_bench.
 """
 
 import json
@@ -170,9 +172,19 @@ def inference_peak_rss_mb(model_path, seconds):
 
 
 def all_targets():
-    """Return the targets of this module and of the ROS graph benchmark."""
-    from gesture_node import graph_bench
-    return {**TARGETS, **graph_bench.TARGETS}
+    """Return the targets of this module and of the ROS graph and node benchmarks."""
+    from gesture_node import graph_bench, node_bench
+    return {**TARGETS, **graph_bench.TARGETS, **node_bench.TARGETS}
+
+
+def node_bench_keys(full, model_path):
+    """Return the ``node_*`` keys of node_bench, or ``node_reason`` if the nodes cannot run."""
+    from gesture_node import node_bench
+    try:
+        return {**node_bench.run_node_bench(quick=not full, model=model_path),
+                'node_reason': None}
+    except GestureError as e:
+        return {'node_reason': str(e)}
 
 
 def verdicts(result):
@@ -190,9 +202,10 @@ def verdicts(result):
 def run(model_path=None, seconds=60.0, full=False):
     """Run every benchmark; return the result dict (``full``: the 10-minute robot fuzz)."""
     from gesture_node import graph_bench, robot_bench
-    # Both start processes of their own: before pinning (which they would inherit) and before
-    # torch is imported; the ROS graph first, on a quiet machine.
+    # All three start processes of their own: before pinning (which they would inherit) and
+    # before torch is imported; the ROS graphs first, on a quiet machine.
     others = graph_bench.run_graph_bench(quick=not full, model=model_path)
+    others.update(node_bench_keys(full, model_path))
     others.update(robot_bench.run_robot_bench(quick=not full))
     try:
         from gesture_node import export as export_mod
@@ -245,8 +258,9 @@ def add_arguments(parser):
     parser.add_argument('--seconds', type=float, default=60.0,
                         help='seconds of audio per measurement (default 60)')
     parser.add_argument('--full', action='store_true',
-                        help='full length: 10 minutes of fuzzed robot input and of ROS graph '
-                             'streaming, 10 s bus loop (default: about a minute in all)')
+                        help='full length: 10 minutes each of fuzzed robot input, of ROS graph '
+                             'streaming (one process) and of the live nodes in their own '
+                             'processes, 10 s bus loop (default: about 1.5 minutes in all)')
 
 
 def main(args):

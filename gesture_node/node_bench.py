@@ -27,8 +27,9 @@ BLAS thread rule (gesture_node.blas_threads) included.
 Keys (``node_`` prefix): ``cpu_percent_<node>`` = utime + stime of its process over the
 measuring window per wall second (% of one core), ``cpu_percent_sum``; latency = arrival -
 stamp of gesture/body frames in the window (p50/p95/p99/max, ms), ``lookahead_ms`` (the
-algorithmic part, from the gesture node's diagnostics), ``frames_expected`` and
-``dropped_frames`` (15 Hz slots missing on any of the three gesture topics).
+algorithmic part, from the gesture node's diagnostics), ``latency_beyond_lookahead_ms_p95``
+(target <= 100 ms, as graph_bench's), ``frames_expected`` and ``dropped_frames`` (15 Hz slots
+missing on any of the three gesture topics). Quick: 20 s measured; full: 10 minutes.
 """
 
 import os
@@ -45,9 +46,15 @@ from gesture_node.errors import GestureError
 PACKAGE = 'gesture_node'
 NODES = ('microphone', 'gesture_generator')
 PARAMS_FILES = {'microphone': 'microphone.yaml', 'gesture_generator': 'gesture.yaml'}
-SECONDS = {True: 20.0, False: 300.0}   # measured: quick, full
+SECONDS = {True: 20.0, False: 600.0}   # measured: quick, full (10 minutes of live stream)
 WARMUP_S = graph_bench.WARMUP_S
 START_TIMEOUT_S = graph_bench.START_TIMEOUT_S
+
+TARGETS = {
+    'node_cpu_percent_sum': ('<=', 25.0),
+    'node_dropped_frames': ('<=', 0),
+    'node_latency_beyond_lookahead_ms_p95': ('<=', graph_bench.LIVE_MARGIN_MS),
+}
 
 
 def console_script(name):
@@ -152,6 +159,9 @@ def run_node_bench(quick=True, model=None, speech=None, seconds=None, env_overri
         result[f'node_cpu_percent_{name}'] = graph_bench._round(cpu[name])
     result['node_cpu_percent_sum'] = graph_bench._round(sum(cpu.values()))
     result.update(_latency_keys(arrivals, start, end))
+    p95, lookahead = result['node_latency_ms_p95'], result['node_lookahead_ms']
+    result['node_latency_beyond_lookahead_ms_p95'] = graph_bench._round(
+        p95 - lookahead if None not in (p95, lookahead) else None)
     return result
 
 

@@ -21,21 +21,13 @@ A simulated robot gesturing to audio known ahead: a file, a rosbag2 bag or text 
 
 audio_player -> gesture (scheduled) -> retarget -> sim_robot, with robot_state_publisher for
 RViz and gesture_body placed beside the robot. Parameters: config/NODE.yaml, then
-config/sim.yaml (what `gesture run sim` uses), then the launch arguments. With
-use_sim_time:=true the audio_player publishes /clock from its audio clock (it stays on the
-system clock itself) and every other node runs on it.
+config/sim.yaml (what `gesture run sim` uses), then the launch arguments
+(gesture_node.launch_helpers). With use_sim_time:=true the audio_player publishes /clock from
+its audio clock (it stays on the system clock itself) and every other node runs on it.
 """
 
-import os
+from gesture_node.launch_helpers import launch_description
 
-from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch_ros.actions import Node
-
-from gesture_node.robot_model import RobotModel
-
-PACKAGE = 'gesture_node'
 GRAPH = 'sim.yaml'
 SENTENCE = 'Hello! I am a robot, and I move my arms and my head when I talk.'
 ARGUMENTS = (
@@ -51,53 +43,23 @@ ARGUMENTS = (
 )
 
 
-def _truth(text):
-    return str(text).strip().lower() in ('true', '1', 'yes', 'on')
-
-
-def _nodes(context):
-    arg = context.launch_configurations
-    share = get_package_share_directory(PACKAGE)
-
-    def params(node, **overrides):
-        return [os.path.join(share, 'config', f'{node}.yaml'),
-                os.path.join(share, 'config', GRAPH), overrides]
-
-    sim_time = _truth(arg['use_sim_time'])
-    robot = arg['robot']
-    urdf_path = os.path.join(share, 'urdf', f'{robot}.urdf')
-    with open(urdf_path) as f:
-        urdf = f.read()
-    source = {'file': arg['file'], 'bag': arg['bag'], 'say': arg['say']}
+def nodes(launch):
+    """Return the nodes of the graph."""
+    robot = launch.arg('robot')
+    source = {name: launch.arg(name) for name in ('file', 'bag', 'say')}
     if not any(source.values()):
         source['say'] = SENTENCE
     return [
-        Node(package=PACKAGE, executable='audio_player', name='audio_player', output='screen',
-             parameters=params('audio_player', **source, play_audio=_truth(arg['play_audio']),
-                               rate=float(arg['rate']), publish_clock=sim_time,
-                               use_sim_time=False)),
-        Node(package=PACKAGE, executable='gesture_generator', name='gesture', output='screen',
-             parameters=params('gesture', mode='scheduled', model=arg['model'],
-                               use_sim_time=sim_time)),
-        Node(package=PACKAGE, executable='retarget', name='retarget', output='screen',
-             parameters=params('retarget', joint_map=robot, use_sim_time=sim_time)),
-        Node(package=PACKAGE, executable='sim_robot', name='sim_robot', output='screen',
-             parameters=params('sim_robot', joint_map=robot, use_sim_time=sim_time)),
-        Node(package='robot_state_publisher', executable='robot_state_publisher',
-             name='robot_state_publisher', output='screen',
-             parameters=[{'robot_description': urdf, 'use_sim_time': sim_time}]),
-        Node(package='tf2_ros', executable='static_transform_publisher',
-             name='gesture_body_frame', output='screen',
-             arguments=['--y', '1.0', '--frame-id', RobotModel.from_string(urdf, urdf_path).root,
-                        '--child-frame-id', 'gesture_body'],
-             parameters=[{'use_sim_time': sim_time}]),
+        launch.node('audio_player', **source, play_audio=launch.flag('play_audio'),
+                    rate=launch.number('rate'), publish_clock=launch.sim_time,
+                    use_sim_time=False),
+        launch.node('gesture', mode='scheduled', model=launch.arg('model')),
+        launch.node('retarget', joint_map=robot),
+        launch.node('sim_robot', joint_map=robot),
+        *launch.robot_display(robot),
     ]
 
 
 def generate_launch_description():
     """Declare the arguments; the nodes are made once their values are known."""
-    return LaunchDescription([
-        *(DeclareLaunchArgument(name, default_value=default, description=text)
-          for name, default, text in ARGUMENTS),
-        OpaqueFunction(function=_nodes),
-    ])
+    return launch_description(ARGUMENTS, GRAPH, nodes)

@@ -13,15 +13,20 @@
 # limitations under the License.
 
 """
-The launch files and configs checked against the package, without ``launch`` installed.
+The launch files, their shared helper and the configs, checked against the package.
 
-``launch``/``launch_ros`` cannot be installed here, so each launch file runs with small stand-in
-modules (injected in sys.modules) that record every DeclareLaunchArgument and Node; the
-OpaqueFunction runs with the arguments' values. Every Node must name an executable setup.py
-installs (or robot_state_publisher / tf2_ros), every params file must exist and be installed,
-every parameter it sets must be declared by that node (its PARAMS, which the node really
-declares: checked by building the nodes with rcl reading the same params files) and of the
-declared type. docs/ros_interfaces.md must list every launch argument and every parameter.
+The real ``launch``/``launch_ros`` cannot be installed here: PyPI has no ros-jazzy-launch,
+ros-jazzy-launch-ros or launch-ros (its ``launch`` is an unrelated 2017 application launcher)
+and Debian bookworm packages only ROS 1's roslaunch. So each launch file runs with stand-in
+modules (injected in sys.modules) that record every DeclareLaunchArgument and Node and check
+what the real constructors of Humble/Jazzy accept: a text default, Node keywords, parameters
+as params-file paths or dicts of plain values, arguments as text. The OpaqueFunction runs with
+the arguments' values, through gesture_node.launch_helpers as ``ros2 launch`` would. Every Node
+must name an executable setup.py installs (or robot_state_publisher / tf2_ros), every params
+file must exist and be installed, every parameter it sets must be declared by that node (its
+PARAMS, which the node really declares: checked by building the nodes with rcl reading the
+same params files) and of the declared type. docs/ros_interfaces.md must list every launch
+argument and every parameter.
 """
 
 import importlib.util
@@ -29,6 +34,7 @@ import os
 import pathlib
 import re
 import runpy
+import subprocess
 import sys
 import types
 
@@ -39,7 +45,9 @@ import setuptools
 import soundfile
 import yaml
 
+from gesture_node import launch_helpers
 from gesture_node import run
+from gesture_node.errors import GestureError
 from model_fixtures import tiny_model  # noqa: F401
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -49,6 +57,7 @@ OTHER_EXECUTABLES = {('robot_state_publisher', 'robot_state_publisher'),
 RCLPY_BUILTINS = {'start_type_description_service'}   # Jazzy declares it on every node
 NODE_KEYS = {'package', 'executable', 'name', 'namespace', 'parameters', 'arguments', 'output',
              'remappings'}
+PLAIN = (str, bool, int, float)      # what a launch_ros parameter dict may hold (and lists)
 
 
 @pytest.fixture(scope='module')
@@ -102,16 +111,28 @@ def fake_modules(recorded):
     def declare(name, default_value=None, description='', choices=None):
         assert name not in recorded.arguments, f'argument {name} declared twice'
         assert description, f'argument {name} has no description'
+        assert isinstance(default_value, str), f'argument {name}: default is not text'
         recorded.arguments[name] = default_value
         return ('argument', name)
 
     def opaque(function, args=None, kwargs=None):
+        assert callable(function)
         recorded.functions.append(function)
         return ('opaque', function)
 
     def node(**kwargs):
         unknown = set(kwargs) - NODE_KEYS
         assert not unknown, f'Node() got unknown arguments {unknown}'
+        assert isinstance(kwargs.get('executable'), str), kwargs
+        for entry in kwargs.get('parameters', []):
+            if isinstance(entry, dict):
+                for key, value in entry.items():
+                    values = value if isinstance(value, list) else [value]
+                    assert isinstance(key, str) and all(isinstance(v, PLAIN) for v in values), (
+                        f'{kwargs["executable"]}: parameter {key}={value!r} is not a plain value')
+            else:
+                assert isinstance(entry, (str, pathlib.Path)), entry
+        assert all(isinstance(a, str) for a in kwargs.get('arguments', [])), kwargs
         recorded.nodes.append(kwargs)
         return ('node', kwargs)
 
@@ -274,6 +295,76 @@ def test_docs_list_launch_arguments_and_parameters(monkeypatch):
         module = importlib.import_module(f'gesture_node.ros.{node_type.module}')
         for p in module.PARAMS:
             assert f'| `{p.name}` |' in body, f'{name}.{p.name} is not documented'
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_params_are_layered_node_file_graph_config_arguments(path, monkeypatch):
+    """Each package node gets config/NODE.yaml, then the graph config, then the arguments."""
+    recorded = run_launch_file(path, monkeypatch, use_sim_time='true')
+    graph = runpy.run_path(str(path))['GRAPH']
+    for node in recorded.nodes:
+        if node['package'] != 'gesture_node':
+            continue
+        first, second, values = node['parameters']
+        assert pathlib.Path(first) == REPO / 'config' / f'{node["name"]}.yaml'
+        assert pathlib.Path(second) == REPO / 'config' / graph
+        assert isinstance(values, dict)
+        expected = node['name'] != 'audio_player'     # it publishes /clock, on system time
+        assert values['use_sim_time'] is expected
+
+
+@pytest.mark.parametrize('robot', ['social_robot', 'small_servo_robot'])
+def test_robot_display_follows_the_robot_argument(robot, monkeypatch):
+    from gesture_node.robot_model import RobotModel
+    recorded = run_launch_file(REPO / 'launch' / 'sim_mic.launch.py', monkeypatch, robot=robot)
+    urdf = (REPO / 'urdf' / f'{robot}.urdf').read_text()
+    publisher = next(n for n in recorded.nodes if n['executable'] == 'robot_state_publisher')
+    assert params_files_and_values(publisher)[1]['robot_description'] == urdf
+    static = next(n for n in recorded.nodes if n['executable'] == 'static_transform_publisher')
+    arguments = static['arguments']
+    assert arguments[arguments.index('--frame-id') + 1] == RobotModel.from_string(urdf).root
+    retarget = next(n for n in recorded.nodes if n['name'] == 'retarget')
+    assert params_files_and_values(retarget)[1]['joint_map'] == robot
+
+
+@pytest.mark.parametrize('launch_file, values, message', [
+    ('sim_mic', {'use_sim_time': 'maybe'}, "use_sim_time:='maybe' is not true or false"),
+    ('sim_mic', {'lookahead_ms': 'soon'}, "lookahead_ms:='soon' is not a number"),
+    ('dynamixel', {'baud_rate': '1e6'}, "baud_rate:='1e6' is not an integer"),
+    ('sim_playback', {'play_audio': 'loud'}, "play_audio:='loud' is not true or false"),
+    ('sim_playback', {'robot': 'no_such_robot'},
+     'no_such_robot.urdf .bundled robots: small_servo_robot, social_robot'),
+])
+def test_bad_launch_arguments_are_one_clear_error(launch_file, values, message, monkeypatch):
+    with pytest.raises(GestureError, match=message) as caught:
+        run_launch_file(REPO / 'launch' / f'{launch_file}.launch.py', monkeypatch, **values)
+    assert '\n' not in str(caught.value)
+
+
+def test_helper_refuses_what_would_break_a_launch(monkeypatch):
+    for name, module in fake_modules(Recorded()).items():
+        monkeypatch.setitem(sys.modules, name, module)
+    with pytest.raises(GestureError, match='must declare use_sim_time'):
+        launch_helpers.launch_description([('robot', 'social_robot', 'robot')], 'sim.yaml',
+                                          lambda launch: [])
+    launch = launch_helpers.Launch({'use_sim_time': 'False'}, 'sim.yaml', share=str(REPO))
+    assert launch.sim_time is False
+    with pytest.raises(GestureError, match="no node 'gesture_generator' in gesture_node"):
+        launch.node('gesture_generator')     # an executable, not the ROS node name
+    with pytest.raises(GestureError, match='launch argument robot is not declared'):
+        launch.arg('robot')
+    node = launch.node('gesture', mode='live')
+    assert node[1]['executable'] == 'gesture_generator' and node[1]['name'] == 'gesture'
+
+
+def test_helper_imports_neither_launch_nor_rclpy():
+    """The core package can import the helper without a ROS install (launch is not on PyPI)."""
+    code = ('import sys; import gesture_node.launch_helpers; '
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'launch', 'launch_ros', 'ament_index_python', 'rclpy'}))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         cwd=REPO, timeout=60, check=True)
+    assert out.stdout.strip() == '[]', out.stdout + out.stderr
 
 
 @pytest.mark.parametrize('name', sorted(run.NODE_TYPES))
