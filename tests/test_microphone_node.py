@@ -18,6 +18,14 @@ The microphone node on a real (virtual) sound card: a private PulseAudio null si
 Speech is played into the sink with paplay while the node records its monitor through
 PortAudio's ALSA 'pulse' device; a sink that is unloaded mid-run is a microphone that
 vanishes.
+
+A null sink renders in blocks of its maximum latency (2 s) until a client asks for less, and it
+only takes the request when the current block ends: a node whose stream starts on a fresh sink
+waits 1.5-1.9 s for its first audio, whatever its latency setting (measured with 20 ms, 40 ms,
+100 ms and 'high'; opening the stream earlier only moves the wait), while a sound card delivers
+in its own short periods. Suspending and resuming the sink once the node's stream is open
+(``restart_clock``) restarts its clock with the stream's latency, as a card's would be: the
+node, unchanged, then has audio in 0.2-0.3 s.
 """
 
 import os
@@ -60,6 +68,12 @@ def speech(tmp_path_factory):
     return speech_wav(tmp_path_factory.mktemp('speech'))
 
 
+def restart_clock(pulse, sink):
+    """Suspend and resume ``sink``: it renders at the open streams' latency from now on."""
+    pulse.pactl('suspend-sink', sink, '1')
+    pulse.pactl('suspend-sink', sink, '0')
+
+
 def level_of(diagnostics):
     """Return the level of the latest status, or None."""
     status = diagnostics.last_status()
@@ -84,10 +98,13 @@ def test_published_mfcc_matches_the_played_speech(ros_context, pulse, speech, mo
     probe = probe_node(ros_context)
     mfcc = Collector(probe, Image, 'audio/mfcc', qos_profile_sensor_data)
     diagnostics = DiagnosticsCollector(probe, STATUS)
+    created = time.monotonic()
     node = MicrophoneNode(context=ros_context,
                           parameter_overrides=overrides(device='pulse', sample_rate=48000))
+    restart_clock(pulse, sink)
     with spinning(ros_context, node, probe):
         assert wait_until(lambda: node.capture.state == 'running', 10), node.capture.stats()
+        started = time.monotonic() - created
         time.sleep(1.5)                       # past the first second's t0 refinement
         played_at = node.get_clock().now().nanoseconds * 1e-9
         player = pulse.play(speech, sink)
@@ -110,8 +127,9 @@ def test_published_mfcc_matches_the_played_speech(ros_context, pulse, speech, mo
     # stamps are on the ROS clock: the speech starts shortly after paplay was started
     offset = stamps[lag] + shift / 16000.0 - played_at
     assert -0.1 < offset < 0.5
-    print(f'microphone: {len(rows)} rows at {rate:.2f} Hz, mean r {r:.3f}, speech stamped '
-          f'{offset * 1000:.0f} ms after paplay started')
+    print(f'microphone: capturing {started:.2f} s after the node was made; {len(rows)} rows at '
+          f'{rate:.2f} Hz, mean r {r:.3f}, speech stamped {offset * 1000:.0f} ms after paplay '
+          'started')
     assert status.level == OK and status.hardware_id == 'pulse'
     kv = values(status)
     assert kv['state'] == 'running' and kv['overruns'] == '0'
@@ -129,6 +147,7 @@ def test_vanished_microphone_is_reported_and_recovered(ros_context, pulse, monke
     diagnostics = DiagnosticsCollector(probe, STATUS)
     node = MicrophoneNode(context=ros_context, parameter_overrides=overrides(
         device='pulse', stall_s=0.5, reconnect_s=0.5, reconnect_max_s=1.0))
+    restart_clock(pulse, sink)
     with spinning(ros_context, node, probe):
         assert wait_until(lambda: node.capture.state == 'running', 10), node.capture.stats()
         assert wait_until(lambda: len(mfcc.messages) > 5, 3)
