@@ -18,7 +18,10 @@
 The post-processing units (axes, keypoints, confidences, gap interpolation, spans, resampling by
 time, face geometry) run everywhere. The bad-input checks need ffmpeg. The real-video tests need
 MediaPipe (``pip install --no-deps -r requirements-video.txt``) and ../shared/data; they cut
-oliver_half.mp4 to 2 s and run two small batches (about 30 s on two busy cores).
+oliver_half.mp4 to 2 s and run two small batches (about 30 s on two busy cores). The timing
+tests make a face-coloured picture whose mouth opens while a tone sounds, in containers whose
+stream clocks differ (MPEG-TS, late video or audio stream, a timestamp stall), and check that
+frame times, and the annotated jaw against the loudness, stay within a frame.
 """
 
 import argparse
@@ -376,6 +379,193 @@ def test_options_are_checked_before_any_work(tmp_path):
     assert batch.preview_paths('p.mp4', ['a', 'b']) == {'a': 'p_a.mp4', 'b': 'p_b.mp4'}
 
 
+# ---------------------------------------------------------------- picture and sound in step
+
+OPEN = ((0.6, 1.0), (1.4, 1.6))     # s: the mouth is open and the tone sounds, together
+
+
+def _during(shift):
+    return '+'.join(f'between(t,{a + shift:g},{b + shift - 1e-3:g})' for a, b in OPEN)
+
+
+def _mouth_picture(path, shift=0.0, setpts=None):
+    """2.5 s at 25 fps: a skin-coloured face whose dark 'mouth' box is shown during OPEN."""
+    chain = 'color=c=0xc89070:s=96x64:r=25:d=2.5'
+    if setpts:
+        chain += f',setpts={setpts}'
+    chain += f",drawbox=x=32:y=36:w=32:h=12:color=0x301010:t=fill:enable='{_during(shift)}'"
+    _ffmpeg('-f', 'lavfi', '-i', chain, '-fps_mode', 'passthrough', '-c:v', 'libx264',
+            '-preset', 'ultrafast', '-pix_fmt', 'yuv420p', '-g', '10', str(path))
+
+
+def _tone(path, shift=0.0):
+    """2.5 s of silence with a 440 Hz tone during OPEN (+ ``shift`` s)."""
+    _ffmpeg('-f', 'lavfi', '-i', f"aevalsrc='0.5*sin(2*PI*440*t)*({_during(shift)})':s=16000:"
+            'd=2.5', str(path))
+
+
+@pytest.fixture(scope='module')
+def mouth_videos(tmp_path_factory):
+    """
+    Make the mouth-and-tone video in containers that move the stream clocks apart.
+
+    ``ts``: MPEG-TS, both streams start near 1.4 s; ``video_late``: MP4 whose video stream
+    starts 0.5 s after its audio (the tone made 0.5 s later to match); ``audio_late``: the
+    other way round; ``vfr``: frames 28 on have their timestamps 0.2 s later (a stall between
+    the two openings: index / fps would be wrong after it). In these four a player shows mouth
+    and tone together. ``out_of_step``: a plain MP4 whose tone comes 0.4 s after the mouth.
+    """
+    if not HAS_FFMPEG:
+        pytest.skip('ffmpeg/ffprobe not on PATH')
+    d = tmp_path_factory.mktemp('mouth')
+    _mouth_picture(d / 'pic.mp4')
+    _mouth_picture(d / 'pic_late.mp4', shift=0.5)
+    _mouth_picture(d / 'pic_vfr.mp4', setpts='PTS+gte(N\\,28)*0.2/TB')
+    _tone(d / 'tone.wav')
+    _tone(d / 'tone_late.wav', shift=0.5)
+    _tone(d / 'tone_vfr.wav', shift=0.0)
+    _tone(d / 'tone_04.wav', shift=0.4)
+
+    def mux(out, picture, sound, *options, audio_codec='aac', video_offset=0.0,
+            audio_offset=0.0):
+        _ffmpeg('-itsoffset', str(video_offset), '-i', str(d / picture), '-itsoffset',
+                str(audio_offset), '-i', str(d / sound), '-map', '0:v', '-map', '1:a', '-c:v',
+                'copy', '-c:a', audio_codec, *options, str(d / out))
+        return str(d / out)
+    return {
+        'ts': mux('ts.ts', 'pic.mp4', 'tone.wav', audio_codec='mp2'),
+        'video_late': mux('video_late.mp4', 'pic.mp4', 'tone_late.wav', video_offset=0.5),
+        'audio_late': mux('audio_late.mp4', 'pic_late.mp4', 'tone.wav', audio_offset=0.5),
+        'vfr': mux('vfr.mp4', 'pic_vfr.mp4', 'tone_vfr.wav'),
+        'out_of_step': mux('out_of_step.mp4', 'pic.mp4', 'tone_04.wav'),
+    }
+
+
+def _mouth_open(rgb):
+    """1 where the dark mouth box is in the (possibly downscaled) picture, else 0."""
+    h, w = rgb.shape[:2]
+    return float(rgb[int(h * 0.62):int(h * 0.72), int(w * 0.4):int(w * 0.6)].mean() < 110)
+
+
+def _edges(on):
+    return np.flatnonzero(np.diff(np.asarray(on, np.int8)))
+
+
+@needs_ffmpeg
+@pytest.mark.parametrize('variant, start_times', [
+    ('ts', 'both near 1.4 s'), ('video_late', 'video +0.5 s'), ('audio_late', 'audio +0.5 s'),
+    ('vfr', 'a 0.2 s stall')])
+def test_frame_times_are_on_the_audio_clock(mouth_videos, variant, start_times):
+    """Every frame's time is its pts on the clock of the decoded audio: mouth and tone agree."""
+    pytest.importorskip('mediapipe')
+    from gesture_node import audio
+    info = extract.probe_video(mouth_videos[variant])
+    times, mouth = zip(*[(t, _mouth_open(rgb)) for _, t, rgb in extract.read_frames(info)])
+    times, mouth = np.array(times), np.array(mouth)
+    speech, rate = audio.load_audio(info.path, 16000, normalize=False)
+    blocks = np.abs(speech[:len(speech) // 80 * 80]).reshape(-1, 80).max(axis=1)   # 5 ms
+    opened = times[1:][np.diff(mouth) > 0]                 # the first frame showing the mouth
+    sounded = (_edges(blocks > 0.1)[::2] + 1) * 80 / rate  # the first 5 ms with the tone
+    assert len(opened) == len(OPEN) == len(sounded), start_times
+    assert np.abs(opened - sounded).max() < 0.5 / 25 + 0.02, (start_times, opened, sounded)
+
+
+def _mouth_tracks(info):
+    """
+    Tracks of the mouth video as the face landmarker would give them: jawOpen from the pixels.
+
+    The picture has no person for MediaPipe to find, so its face track is made from what the
+    frames show (mouth box open: jawOpen 0.6, else 0.05); times come from read_frames.
+    """
+    times, jaw = zip(*[(t, _mouth_open(rgb)) for _, t, rgb in extract.read_frames(info)])
+    n = len(times)
+    nan = np.full((n, extract.N_POSE, 3), np.nan, np.float32)
+    blendshapes = np.zeros((n, frames.N_FACE), np.float32)
+    blendshapes[:, frames.FACE['jawOpen']] = 0.05 + 0.55 * np.array(jaw)
+    return extract.Tracks(
+        times=np.array(times), pose_world=nan, pose_image=nan,
+        pose_visibility=np.zeros((n, extract.N_POSE), np.float32),
+        hands_image=np.full((n, 2, frames.N_HAND, 3), np.nan, np.float32),
+        face_measures=np.full((n, len(face_geometry.MEASURES)), np.nan, np.float32),
+        face_axes=np.full((n, 3, 3), np.nan, np.float32), blendshapes=blendshapes,
+        face_matrix=np.repeat(np.eye(4, dtype=np.float32)[None], n, axis=0),
+        faces_seen=np.full(n, -1, np.int32), width=96, height=64, fps=info.fps)
+
+
+def _annotated_jaw_and_loudness(path, tmp_path, **options):
+    from gesture_node import metrics
+    info = extract.probe_video(path)
+    record, _ = batch.finish_video(path, 'mouth', _mouth_tracks(info), str(tmp_path),
+                                   batch.Options(face_model='x.task', **options))
+    clip = clips.load_clip(str(tmp_path / 'mouth' / 'clip_000.npz'))
+    jaw = clip.sequence.face[:, frames.FACE['jawOpen']] > 0.3
+    loud = metrics.loudness_db(clip.audio, len(clip.sequence)) > -40.0
+    return record, jaw, loud
+
+
+@needs_ffmpeg
+@pytest.mark.parametrize('variant', ['ts', 'video_late', 'vfr'])
+def test_annotated_jaw_and_loudness_align_within_one_frame(mouth_videos, variant, tmp_path):
+    """Through post-processing, 15 Hz resampling and the audio cut: edges one frame apart."""
+    pytest.importorskip('mediapipe')
+    record, jaw, loud = _annotated_jaw_and_loudness(mouth_videos[variant], tmp_path)
+    assert len(_edges(jaw)) == len(_edges(loud)) == 2 * len(OPEN)
+    assert np.abs(_edges(jaw) - _edges(loud)).max() <= 1
+    assert record['jaw_loudness_r'] > 0.8 and record['av_sync']['applied_offset_s'] == 0.0
+
+
+@needs_ffmpeg
+def test_av_offset_moves_the_picture_to_a_late_sound(mouth_videos, tmp_path):
+    """A file whose tone is 0.4 s late: misaligned as it is, aligned with --av-offset 0.4."""
+    pytest.importorskip('mediapipe')
+    path = mouth_videos['out_of_step']
+    _, jaw, loud = _annotated_jaw_and_loudness(path, tmp_path / 'as_is')
+    assert np.abs(_edges(jaw)[:2] - _edges(loud)[:2]).min() >= 5      # 0.4 s = 6 frames
+    record, jaw, loud = _annotated_jaw_and_loudness(path, tmp_path / 'fixed', av_offset=0.4)
+    assert np.abs(_edges(jaw) - _edges(loud)).max() <= 1
+    assert record['av_sync']['applied_offset_s'] == 0.4 and '--av-offset' in record['note']
+    assert record['options']['av_offset'] == 0.4
+
+
+def _speech_and_jaw(seconds, sound_late, seed=0, fps=30.0):
+    """Noise bursts shaped like syllables (0.1-0.3 s, gaps 0.05-0.4 s) and a jaw that follows."""
+    rng = np.random.default_rng(seed)
+    rate = 16000
+    envelope = np.zeros(int(seconds * rate))
+    t = 0.2
+    while t < seconds:
+        n = int(rng.uniform(0.1, 0.3) * rate)
+        a = int(t * rate)
+        envelope[a:a + n] = rng.uniform(0.3, 1.0) * np.hanning(n)[:len(envelope[a:a + n])]
+        t += n / rate + rng.uniform(0.05, 0.4)
+    times = np.arange(int(seconds * fps)) / fps
+    jaw = envelope[(times * rate).astype(int)]
+    late = int(sound_late * rate)
+    speech = np.concatenate([np.zeros(late), envelope])[:len(envelope)]
+    return times, jaw, speech * rng.standard_normal(len(speech)) * 0.3, rate
+
+
+def test_sync_estimate_flags_a_sound_that_is_out_of_step():
+    """In step: r at 0 high, no flag; sound 0.25 s late (loud while the jaw closes): flagged."""
+    from gesture_node.annotate import av_sync
+    good = av_sync.estimate(*_speech_and_jaw(8.0, 0.0))
+    assert good.r_at_zero > 0.5 and abs(good.lag_s) <= 0.02 and not good.out_of_step
+    assert good.note() == ''
+    late = av_sync.estimate(*_speech_and_jaw(8.0, 0.25))
+    assert late.r_at_zero < 0.0 and late.out_of_step
+    assert late.lag_s == pytest.approx(0.25, abs=0.02)
+    assert '+0.25 s later' in late.note() and late.record()['out_of_step'] is True
+    short = av_sync.estimate(*_speech_and_jaw(3.0, 0.25))      # 1 s usable: never flagged
+    assert short.seconds < av_sync.MIN_SECONDS and not short.out_of_step
+
+
+def test_av_offset_is_checked_and_part_of_the_options(tmp_path):
+    """An absurd offset is one error; a different offset redoes a finished video."""
+    with pytest.raises(GestureError, match='--av-offset'):
+        batch.main(_args('x.mp4', '-o', str(tmp_path), '--av-offset', '20'))
+    assert batch.Options(av_offset=0.4).key() != batch.Options().key()
+
+
 # ---------------------------------------------------------------- real video (MediaPipe)
 
 def _args(*argv):
@@ -490,6 +680,7 @@ def test_grid_face_video_gives_face_data_with_body_confidence_0(annotated):
     assert clip.confidence['confidence_face'].mean() > 0.95
     assert len(clip.sequence) >= 40
     assert record['jaw_loudness_r'] > 0.0     # speech and jaw line up (lag 0)
+    assert record['av_sync']['r_at_0'] > 0.0 and not record['av_sync']['out_of_step']
 
 
 def test_a_finished_video_is_skipped_on_the_next_run(annotated, oliver_2s):

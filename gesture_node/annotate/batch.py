@@ -20,7 +20,8 @@ The output folder holds, per video NAME (the file's stem):
 * ``NAME/clip_000.npz``, ... the clips (:func:`gesture_node.clips.save_clip`: 15 Hz motion, the
   speech as loudness-normalised 16 kHz audio, confidence masks, ``meta``);
 * ``NAME/annotation.json``, the video's record: source, options, kept and dropped minutes,
-  tracking coverage, tracked bone lengths, jaw-loudness correlation, clip list;
+  tracking coverage, tracked bone lengths, jaw-loudness correlation, audio-video sync
+  (:mod:`.av_sync`), clip list;
 
 plus ``dataset.json`` (how the folder was made, every video's record) and ``annotate.log``
 (MediaPipe's own messages from the worker processes).
@@ -33,6 +34,13 @@ rename. A video that fails gets one line saying why and the batch goes on; the s
 it. Running again skips every video whose ``annotation.json`` matches the source file (size and
 modification time) and the options and whose clips are all there, so an interrupted batch
 resumes where it stopped; ``--force`` redoes them.
+
+Time: a frame's time is its own presentation timestamp, moved by the difference of the video
+and audio streams' start times, so 0 s is the first sample of the extracted audio (nonzero
+start times, edit lists, MPEG-TS clocks and variable frame rates included). A video whose
+sound is out of step with its picture in the file itself is flagged in the summary
+(:mod:`.av_sync`); ``--av-offset SECONDS`` moves the picture that much later against the sound
+(the sound is SECONDS late in the file; negative: early).
 """
 
 from concurrent.futures import as_completed
@@ -58,14 +66,16 @@ from gesture_node import clips
 from gesture_node import features
 from gesture_node import frames
 from gesture_node import metrics
+from gesture_node.annotate import av_sync
 from gesture_node.annotate import extract
 from gesture_node.annotate import postprocess
 from gesture_node.errors import GestureError
 
 RECORD = 'annotation.json'
-RECORD_FORMAT = 1
+RECORD_FORMAT = 2         # 2: av_sync and av_offset
 LOG = 'annotate.log'
 MIN_SEGMENT_FRAMES = 150   # a video is split for parallel tracking into segments this long
+MAX_AV_OFFSET_S = 10.0
 TRACKER = 'MediaPipe 0.10.21 holistic (pose world landmarks, hands, face mesh)'
 
 
@@ -79,6 +89,7 @@ class Options:
     min_clip_s: float = postprocess.MIN_CLIP_S
     subject: str = None             # None: the video's name
     licence: str = 'unknown (not given to gesture annotate)'
+    av_offset: float = 0.0          # s the sound is late in the file (picture moved later)
 
     def key(self):
         """Return the options as recorded (the face model by file name)."""
@@ -185,6 +196,11 @@ def finish_video(path, name, tracks, out_dir, options, seconds=None):
     """
     f = postprocess.track_frames(tracks)
     speech, rate = audio.load_audio(path, target_rate=features.SAMPLE_RATE)
+    jaw = np.where(f.face_conf > 0, f.face[:, frames.FACE['jawOpen']], np.nan)
+    sync = av_sync.estimate(f.times, jaw, speech, rate)      # the file as it is
+    if options.av_offset:
+        tracks.times = tracks.times + options.av_offset     # the preview follows too
+        f.times = f.times + options.av_offset
     parts = postprocess.make_parts(f, tracks.fps, audio_duration=len(speech) / rate,
                                    canonical_lengths=options.canonical_lengths,
                                    min_clip_s=options.min_clip_s)
@@ -226,6 +242,10 @@ def finish_video(path, name, tracks, out_dir, options, seconds=None):
     kept = sum(c['seconds'] for c in written) / 60.0
     minutes = len(tracks) / tracks.fps / 60.0
     multi = float(np.mean(checked > 1)) if checked.size else 0.0
+    notes = [f'more than one face in {multi:.0%} of the checked frames: MediaPipe followed '
+             'the most prominent person' if multi > 0.05 else '',
+             f'picture moved {options.av_offset:+.2f} s against the sound (--av-offset)'
+             if options.av_offset else sync.note()]
     record = {
         'status': 'ok', 'video': os.path.abspath(path), 'name': name,
         'source': _source_stamp(path), 'options': options.key(),
@@ -241,12 +261,12 @@ def finish_video(path, name, tracks, out_dir, options, seconds=None):
         'bone_lengths_tracked': postprocess.tracked_bone_lengths(f),
         'jaw_loudness_r': metrics.pearson(np.concatenate(jaw), np.concatenate(loud))
         if sum(map(len, jaw)) >= 3 else None,
+        'av_sync': dict(sync.record(), applied_offset_s=options.av_offset),
         'face_source': face_source,
         'tracking_seconds': round(seconds, 2) if seconds else None,
         'tracking_frames_per_second': (round(len(tracks) / seconds, 2) if seconds else None),
         'clips': written,
-        'note': (f'more than one face in {multi:.0%} of the checked frames: MediaPipe '
-                 'followed the most prominent person' if multi > 0.05 else ''),
+        'note': '; '.join(n for n in notes if n),
     }
     _write_json(os.path.join(partial, RECORD), record)
     final = os.path.join(out_dir, name)
@@ -463,6 +483,10 @@ def add_arguments(parser):
     parser.add_argument('--max-width', type=int, default=extract.MAX_WIDTH, metavar='PX',
                         help=f'downscale wider frames before tracking (default '
                              f'{extract.MAX_WIDTH})')
+    parser.add_argument('--av-offset', type=float, default=0.0, metavar='SECONDS',
+                        help='the sound is SECONDS late against the picture in the files '
+                             '(negative: early): move the picture that much later, for videos '
+                             'the summary flags as out of step (default 0: the timestamps)')
     parser.add_argument('--force', action='store_true',
                         help='redo videos that an earlier run finished')
 
@@ -483,8 +507,12 @@ def main(args):
     """Run ``gesture annotate`` with parsed ``args``."""
     if args.max_width < 64:
         raise GestureError(f'--max-width must be at least 64 pixels, got {args.max_width}')
+    if not abs(args.av_offset) <= MAX_AV_OFFSET_S:
+        raise GestureError(f'--av-offset must be within +-{MAX_AV_OFFSET_S:g} s, got '
+                           f'{args.av_offset:g}')
     options = Options(face_model=args.face_model, canonical_lengths=not args.tracked_lengths,
-                      max_width=args.max_width, subject=args.subject, licence=args.licence)
+                      max_width=args.max_width, subject=args.subject, licence=args.licence,
+                      av_offset=args.av_offset)
     names = video_names(args.videos)
     previews = preview_paths(args.preview, names)
 

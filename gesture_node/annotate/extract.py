@@ -330,6 +330,47 @@ def _points(landmarks, n):
     return np.array([(p.x, p.y, p.z) for p in landmarks.landmark], np.float32)
 
 
+def read_frames(info, first=0, stop=None, max_width=MAX_WIDTH):
+    """
+    Yield (index, time, RGB image) of frames [first, stop) of the video ``info`` (VideoInfo).
+
+    ``time`` is in seconds on the audio clock (0 = the first sample of the decoded audio): the
+    frame's presentation timestamp (OpenCV's position, the pts less the video stream's start
+    time) plus ``info.audio_offset``. A frame without a usable timestamp (none, or not after
+    the previous one) gets ``index / fps``. Frames before ``first`` are skipped without being
+    decoded into images; frames wider than ``max_width`` are downscaled.
+    """
+    _, cv2 = import_mediapipe()
+    capture = cv2.VideoCapture(info.path)
+    if not capture.isOpened():
+        raise GestureError(f'{info.path}: OpenCV cannot open this video ({info.video_codec})')
+    index, last, scale = 0, -math.inf, None
+    try:
+        while stop is None or index < stop:
+            if index < first:
+                if not capture.grab():
+                    return
+                index += 1
+                continue
+            ok, bgr = capture.read()
+            if not ok:
+                return
+            t = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+            if not math.isfinite(t) or t <= last:
+                t = index / info.fps     # containers without usable timestamps
+            last = t
+            if scale is None:
+                scale = min(1.0, max_width / bgr.shape[1])
+            if scale < 1.0:
+                size = (int(round(bgr.shape[1] * scale)), int(round(bgr.shape[0] * scale)))
+                bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+            yield index, t + info.audio_offset, np.ascontiguousarray(
+                cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+            index += 1
+    finally:
+        capture.release()
+
+
 def extract_tracks(info, start=0, stop=None, face_model=None, max_width=MAX_WIDTH,
                    progress=None):
     """
@@ -338,50 +379,30 @@ def extract_tracks(info, start=0, stop=None, face_model=None, max_width=MAX_WIDT
     A segment that starts after frame 0 first tracks :data:`WARMUP_FRAMES` frames before it, so
     the trackers are locked on when its first frame comes. ``progress(n)`` is called with the
     number of frames done since the last call. ``stop`` None reads to the end of the video.
+    Frame times come from :func:`read_frames`.
     """
-    _, cv2 = import_mediapipe()
-    capture = cv2.VideoCapture(info.path)
-    if not capture.isOpened():
-        raise GestureError(f'{info.path}: OpenCV cannot open this video ({info.video_codec})')
+    frames_in = read_frames(info, max(0, start - WARMUP_FRAMES), stop, max_width)
     trackers = Trackers(face_model)
     rows, times = [], []
-    warmup = max(0, start - WARMUP_FRAMES)
-    index, done, last_time = 0, 0, -math.inf
-    scale = None
+    done = 0
+    height, width = info.height, info.width
     face_stride = max(1, int(info.fps // frames.FPS))
     try:
-        while stop is None or index < stop:
-            if index < warmup:
-                if not capture.grab():
-                    break
-                index += 1
-                continue
-            ok, bgr = capture.read()
-            if not ok:
-                break
-            t = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-            if not math.isfinite(t) or t <= last_time:
-                t = index / info.fps     # containers without usable timestamps
-            last_time = t
-            if scale is None:
-                scale = min(1.0, max_width / bgr.shape[1])
-            if scale < 1.0:
-                size = (int(round(bgr.shape[1] * scale)), int(round(bgr.shape[0] * scale)))
-                bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
-            rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-            row = trackers.track(rgb, t, count_faces=(index % FACE_COUNT_EVERY == 0),
+        for index, t, rgb in frames_in:
+            # the face landmarker wants increasing video timestamps, not the audio clock
+            row = trackers.track(rgb, t - info.audio_offset,
+                                 count_faces=(index % FACE_COUNT_EVERY == 0),
                                  face_task=(index % face_stride == 0))
             if index >= start:
                 rows.append(row)
-                times.append(t + info.audio_offset)
+                times.append(t)
+                height, width = rgb.shape[:2]
                 done += 1
                 if progress is not None and done % 10 == 0:
                     progress(10)
-            index += 1
-        height, width = (rgb.shape[:2] if rows else (info.height, info.width))
     finally:
+        frames_in.close()
         trackers.close()
-        capture.release()
     if progress is not None and done % 10:
         progress(done % 10)
     if not rows and start == 0:
