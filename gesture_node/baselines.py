@@ -35,12 +35,10 @@ returns logits (B,). The LSTM exports to ONNX with a dynamic time axis like the 
 """
 
 from dataclasses import asdict, dataclass, fields
-import os
 
 from torch import nn
 import torch.nn.functional as F  # noqa: N812
 
-from gesture_node import card as card_mod
 from gesture_node import export
 from gesture_node import frames
 from gesture_node import model as model_mod
@@ -146,25 +144,6 @@ def export_lstm(generator, path, input_norm, output_norm, receptive_field, train
     ``receptive_field`` is exact: pass the training window, the past the network was trained
     to use; chunked (over 4096 frames) and streamed runs approximate the single offline run.
     """
-    path = os.fspath(path)
-    if not path.endswith('.onnx'):
-        raise GestureError(f'model path must end in .onnx, not {path!r}')
-    was_training = generator.training
-    generator.eval()
-    try:
-        data = export._onnx_bytes(generator, generator.config)
-        export._check_against_torch(generator, generator.config, data)
-    finally:
-        generator.train(was_training)
-    card = card_mod.make_card(
-        name or os.path.splitext(os.path.basename(path))[0], card_mod.sha256_bytes(data),
-        generator.config.to_dict(), int(receptive_field), 1, input_norm, output_norm,
-        training=training_info, metrics=metrics)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    card_mod.check_card(card, card_mod.card_path(path))
-    tmp = f'{path}.tmp'
-    with open(tmp, 'wb') as f:
-        f.write(data)
-    os.replace(tmp, path)
-    card_mod.write_card(card_mod.card_path(path), card)
-    return card
+    return export.export_onnx(generator, generator.config, path, input_norm, output_norm,
+                              training_info=training_info, metrics=metrics, name=name,
+                              receptive_field=receptive_field, pooling_factor=1)

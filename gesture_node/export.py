@@ -77,12 +77,14 @@ def _check_against_torch(generator, config, data):
 
 
 def export_onnx(generator, config, path, input_norm, output_norm, training_info=None,
-                metrics=None, name=None):
+                metrics=None, name=None, receptive_field=None, pooling_factor=None):
     """
     Write ``path`` (NAME.onnx) and its card NAME.json; return the card dict.
 
     ``input_norm``: a features.FeatureNormalizer (or its to_dict()); ``output_norm``: a dict
-    face/body/hands -> card.TargetNormalizer (or its to_dict()).
+    face/body/hands -> card.TargetNormalizer (or its to_dict()). ``receptive_field`` and
+    ``pooling_factor`` default to the U-Net's (model.receptive_field(config), POOLING_FACTOR);
+    other networks with the same inputs and outputs (the LSTM baseline) pass their own.
     """
     path = os.fspath(path)
     if not path.endswith('.onnx'):
@@ -96,7 +98,9 @@ def export_onnx(generator, config, path, input_norm, output_norm, training_info=
         generator.train(was_training)
     card = card_mod.make_card(
         name or os.path.splitext(os.path.basename(path))[0], card_mod.sha256_bytes(data),
-        config.to_dict(), model_mod.receptive_field(config), model_mod.POOLING_FACTOR,
+        config.to_dict(),
+        model_mod.receptive_field(config) if receptive_field is None else int(receptive_field),
+        model_mod.POOLING_FACTOR if pooling_factor is None else int(pooling_factor),
         input_norm, output_norm, training=training_info, metrics=metrics)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     card_mod.check_card(card, card_mod.card_path(path))
