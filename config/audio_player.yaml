@@ -16,7 +16,14 @@ audio_player:
     audio_device: ''
     rate: 1.0                # playback speed
     loop: false
-    lead_s: 0.5              # MFCC published this far ahead of its stamp
+    # MFCC published this far ahead of its stamp: a scheduled gesture node needs 4.73 s
+    # (receptive field 66 frames + 5 of centred smoothing), the rest is its frames' lead
+    # (target >= 0.2 s, the remaining 1.57 s absorbs scheduling stalls of a loaded machine)
+    lead_s: 6.5
     publish_clock: false     # /clock from the audio clock (for use_sim_time graphs)
-    start_delay_s: 0.5       # audio time 0 = start-up + this
+    start_delay_s: 0.5       # audio time 0 = start (subscribers there) + this
+    # Start once audio/mfcc has this many subscribers (matched for 0.3 s), at most after the
+    # timeout: under ros2 launch the gesture node is discovered some time after start-up.
+    wait_for_subscribers: 1  # 0: start at once
+    wait_for_subscribers_timeout_s: 10.0
     frame_id: audio

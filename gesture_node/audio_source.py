@@ -37,7 +37,9 @@ Scheduled (``ScheduledFeed``): a file, a TTS utterance or bag audio, whose MFCC 
 once, offline (loudness-normalised as ``audio.load_audio`` does), and handed out ``lead_s``
 ahead of an audio clock that runs at ``rate`` times the node clock from the start time on.
 ``AudioOutput`` plays the same audio through sounddevice so that sample 0 leaves the sound
-card at the start time.
+card at the start time. ``StartGate`` says when a scheduled source may fix that start time: once
+enough subscribers are there (a graph started by ``ros2 launch`` discovers its nodes over
+seconds, and best-effort blocks sent before then are lost).
 """
 
 from collections import deque
@@ -61,6 +63,7 @@ MAX_ADC_DELAY_S = 0.5    # PortAudio ADC delays beyond this are not believed,
 MAX_ADC_SPREAD_S = 0.01  # nor ones that vary by more than this within the first second
 AGC_TARGET_DBFS = -20.0  # as audio.normalize_loudness
 AGC_MAX_GAIN_DB = 40.0
+SUBSCRIBER_SETTLE_S = 0.3  # StartGate: subscriber there this long = matched on its side too
 
 
 def db_to_gain(db):
@@ -682,6 +685,57 @@ class ScheduledFeed:
         return self.all_sent and self.audio_clock(now) >= self.start_time + self.duration
 
 
+class StartGate:
+    """
+    Hold a scheduled source until ``count`` subscribers are there, at most ``timeout_s``.
+
+    ``ready(now, subscribers)`` turns True, and stays True, once ``subscribers`` has been at least
+    ``count`` for ``settle_s``, or ``timeout_s`` after the first call (``timed_out`` then tells
+    so). ``count`` 0 opens at once. The settle time is needed: a publisher counts a subscriber
+    of another participant about 70 ms before that subscriber has matched the publisher on its
+    side, and data sent in between is dropped there (measured with Fast DDS on loopback: without
+    it a subscriber 0.3 s late got nothing in 6 of 10 runs; with 0.2 s it got every block in
+    10 of 10).
+    """
+
+    def __init__(self, count=1, timeout_s=10.0, settle_s=SUBSCRIBER_SETTLE_S):
+        """Check and keep the settings; the first ``ready`` call starts the timeout."""
+        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= 1000:
+            raise GestureError(f'wait_for_subscribers must be an integer in [0, 1000], '
+                               f'got {count!r}')
+        if not 0.0 <= timeout_s <= 3600.0:
+            raise GestureError(f'wait_for_subscribers_timeout_s must be in [0, 3600] s, '
+                               f'got {timeout_s!r}')
+        self.count, self.timeout_s, self.settle_s = count, float(timeout_s), float(settle_s)
+        self.opened = count == 0
+        self.timed_out = False
+        self.subscribers = 0
+        self._first_call = None
+        self._enough_since = None
+
+    def ready(self, now, subscribers):
+        """Return whether the source may start at clock time ``now`` with ``subscribers``."""
+        if self.opened:
+            return True
+        now = float(now)
+        self.subscribers = int(subscribers)
+        if self._first_call is None:
+            self._first_call = now
+        if self.subscribers < self.count:
+            self._enough_since = None
+        elif self._enough_since is None:
+            self._enough_since = now
+        if self._enough_since is not None and now - self._enough_since >= self.settle_s:
+            self.opened = True
+        elif now - self._first_call >= self.timeout_s:
+            self.opened = self.timed_out = True
+        return self.opened
+
+    def waited(self, now):
+        """Return how long the gate has been waiting at ``now`` (s)."""
+        return 0.0 if self._first_call is None else float(now) - self._first_call
+
+
 class AudioOutput:
     """
     Play a feed's audio through sounddevice, sample 0 leaving the sound card at the start time.
@@ -693,7 +747,8 @@ class AudioOutput:
     (an underrun, a suspended device) playback jumps back onto the clock. The suggested output
     latency (200 ms: at 100 ms the ALSA PulseAudio plugin underran on a loaded machine) costs
     no sync, since the DAC time includes it; audio due before the stream could play it is
-    skipped, so the start delay should exceed it.
+    skipped, so the start delay should exceed it. ``start()`` without a start time opens the
+    device (its errors come at once) and plays silence until ``schedule(start_time)``.
     """
 
     def __init__(self, audio, rate=1.0, loop=False, period_samples=None, device='',
@@ -711,13 +766,14 @@ class AudioOutput:
         self.position = None        # next sample index to play
         self.drift_s = 0.0
         self.underruns = 0
-        self.started_at = None      # clock time at which sample 0 was scheduled to play
+        self.start_time = None      # clock time at which sample 0 plays (None: silence)
         self._offset = None
 
-    def start(self, start_time):
-        """Open the output stream so that sample 0 plays at clock ``start_time``."""
+    def start(self, start_time=None):
+        """Open the output stream; sample 0 plays at clock ``start_time`` (see ``schedule``)."""
         import sounddevice
-        self.start_time = float(start_time)
+        if start_time is not None:
+            self.schedule(start_time)
         try:
             self.stream = sounddevice.OutputStream(
                 device=_resolve_device(self.device, 'output'), samplerate=self.samplerate,
@@ -727,6 +783,11 @@ class AudioOutput:
             raise GestureError(f'audio output {self.device or "(default)"}: '
                                f'{str(e).splitlines()[0]}') from None
 
+    def schedule(self, start_time):
+        """Make sample 0 play at clock ``start_time``."""
+        self.position = None
+        self.start_time = float(start_time)
+
     def _expected(self, dac_clock):
         return int(round((dac_clock - self.start_time) * self.samplerate))
 
@@ -735,6 +796,9 @@ class AudioOutput:
             self.underruns += 1
         if self._offset is None:
             self._offset = self.clock() - time_info.currentTime
+        if self.start_time is None:
+            outdata.fill(0.0)
+            return
         dac = time_info.outputBufferDacTime or time_info.currentTime
         expected = self._expected(dac + self._offset)
         if self.position is None:

@@ -247,6 +247,70 @@ def test_done_is_latched(ros_context, speech):
     assert [m.data for m in got] == [True]
 
 
+@pytest.fixture
+def second_context():
+    """Another rclpy Context: another DDS participant, discovered as another process is."""
+    import rclpy
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_subscriber_that_appears_late_still_gets_frame_0(ros_context, second_context, speech):
+    """The player waits for its audio/mfcc subscriber (another participant, 1.5 s late)."""
+    path, reference = speech
+    node = AudioPlayerNode(context=ros_context, parameter_overrides=overrides(
+        file=str(path), rate=4.0, start_delay_s=0.2))
+    probe = probe_node(ros_context)
+    diagnostics = DiagnosticsCollector(probe, 'audio_player: playback')
+    with spinning(ros_context, node, probe):
+        time.sleep(1.5)
+        assert node.start_time is None and node.rows_sent == 0
+        waiting = diagnostics.last_status()
+        assert waiting is not None
+        assert 'waiting for audio/mfcc subscribers: 0 of 1' in waiting.message
+        late = probe_node(second_context, 'late_listener')
+        listener = Listener(late)
+        with spinning(second_context, late):
+            assert wait_until(listener.finished, 20.0)
+    rows = listener.rows()
+    assert rows.shape == reference.shape and np.max(np.abs(rows - reference)) <= 1e-5
+    assert listener.blocks()[0][2] == pytest.approx(node.start_time, abs=1e-6)   # frame 0
+
+
+def test_without_the_wait_a_late_subscriber_misses_the_start(ros_context, second_context,
+                                                             speech):
+    """wait_for_subscribers 0: the blocks go out at once, and are gone for a late joiner."""
+    path, reference = speech
+    node = AudioPlayerNode(context=ros_context, parameter_overrides=overrides(
+        file=str(path), rate=4.0, start_delay_s=0.2, wait_for_subscribers=0))
+    with spinning(ros_context, node):
+        assert wait_until(lambda: node.rows_sent > 0, 5.0)
+        time.sleep(1.0)
+        late = probe_node(second_context, 'late_listener')
+        listener = Listener(late)
+        with spinning(second_context, late):
+            assert wait_until(listener.finished, 20.0)
+    assert node.start_time is not None
+    got = sum(len(rows) for _, rows, _ in listener.blocks())
+    assert got < len(reference) and not any(
+        stamp == pytest.approx(node.start_time, abs=1e-6) for _, _, stamp in listener.blocks())
+
+
+def test_wait_for_subscribers_times_out_and_warns(ros_context, speech):
+    """Two subscribers asked for, one there: it starts after the timeout, with a warning."""
+    path, reference = speech
+    listener, node, status = play(ros_context, file=str(path), rate=4.0, start_delay_s=0.2,
+                                  wait_for_subscribers=2, wait_for_subscribers_timeout_s=1.0)
+    assert node.gate.timed_out
+    assert node.start_time - node.gate._first_call == pytest.approx(1.2, abs=0.1)
+    assert len(listener.rows()) == len(reference)
+    assert status.level == b'\x01' and 'without its 2 audio/mfcc subscribers' in status.message
+
+
 def test_play_audio_starts_at_the_start_time(ros_context, speech, tmp_path, monkeypatch):
     """play_audio: the sound reaches the (virtual) card at the start time, in step with stamps."""
     path, reference = speech

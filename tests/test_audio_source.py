@@ -33,7 +33,7 @@ from audio_helpers import speech_wav
 from gesture_node import audio_source, features
 from gesture_node.audio import load_audio, resample
 from gesture_node.audio_source import (AudioOutput, LiveCapture, load_source, RunningLoudness,
-                                       ScheduledFeed, StreamingResampler,
+                                       ScheduledFeed, StartGate, StreamingResampler,
                                        VoiceActivityDetector)
 from gesture_node.bags import write_audio_bag
 from gesture_node.errors import GestureError
@@ -422,6 +422,51 @@ def test_audio_output_starts_sample_zero_at_the_start_time():
     out._callback(buffer, 1600, info, sounddevice.CallbackFlags(0))
     assert buffer[0, 0] == audio[800] and out.drift_s == 0.0
     assert not out.done
+
+
+def test_audio_output_plays_silence_until_scheduled():
+    """Opened without a start time: silence; scheduled: sample 0 at the start time."""
+    audio = np.arange(1, 16001, dtype=np.float32) / 16000
+    out = AudioOutput(audio, clock=FakeClock(100.0))
+    buffer = np.ones((1600, 1), np.float32)
+    info = types.SimpleNamespace(currentTime=7.0, outputBufferDacTime=7.2,
+                                 inputBufferAdcTime=0.0)
+    out._callback(buffer, 1600, info, sounddevice.CallbackFlags(0))
+    assert np.all(buffer == 0) and out.position is None
+    out.schedule(100.3)
+    info.outputBufferDacTime += 0.1          # leaves the DAC at clock 100.3
+    out._callback(buffer, 1600, info, sounddevice.CallbackFlags(0))
+    assert buffer[0, 0] == audio[0] and buffer[1599, 0] == audio[1599]
+
+
+# -- the start gate ------------------------------------------------------------------------------
+
+def test_start_gate_opens_once_the_subscribers_stayed_for_the_settle_time():
+    gate = StartGate(count=2, timeout_s=10.0, settle_s=0.3)
+    assert not gate.ready(0.0, 0) and not gate.ready(1.0, 2)
+    assert not gate.ready(1.2, 1)        # one left again: the settle time starts over
+    assert not gate.ready(1.5, 2) and not gate.ready(1.79, 3)
+    assert gate.ready(1.8, 2) and not gate.timed_out
+    assert gate.ready(1.9, 0)            # once open it stays open
+    assert gate.waited(1.9) == pytest.approx(1.9)
+
+
+def test_start_gate_times_out_and_count_zero_opens_at_once():
+    gate = StartGate(count=1, timeout_s=2.0)
+    assert not gate.ready(5.0, 0) and not gate.ready(6.9, 0)
+    assert gate.ready(7.0, 0) and gate.timed_out and gate.subscribers == 0
+    assert StartGate(count=0).ready(0.0, 0)
+    assert StartGate(count=1, timeout_s=0.0).ready(0.0, 0)
+
+
+@pytest.mark.parametrize('kwargs, words', [
+    ({'count': -1}, 'wait_for_subscribers'), ({'count': 1.5}, 'wait_for_subscribers'),
+    ({'count': True}, 'wait_for_subscribers'),
+    ({'timeout_s': -1.0}, 'wait_for_subscribers_timeout_s'),
+])
+def test_start_gate_refuses_bad_settings(kwargs, words):
+    with pytest.raises(GestureError, match=words):
+        StartGate(**kwargs)
 
 
 # -- sources -------------------------------------------------------------------------------------

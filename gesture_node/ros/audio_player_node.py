@@ -16,15 +16,30 @@
 The ``audio_player`` node: audio known ahead (file, TTS, rosbag2) -> audio/mfcc, scheduled.
 
 A thin shell around gesture_node.audio_source.ScheduledFeed (and AudioOutput with
-``play_audio``). Exactly one of ``file``, ``say`` and ``bag`` names the source. Audio time 0
-is the start time, the node clock at start-up + ``start_delay_s``; from there the audio clock
-runs at ``rate`` times the node clock. MFCC blocks are stamped with the audio time of their
-first row and published ``lead_s`` (audio-clock seconds) before it, so the gesture generator
-can finish a frame before it is due. With ``play_audio`` the sound card starts the audio at
-the start time. With ``publish_clock`` the audio clock goes out on /clock (for a graph with
-use_sim_time; this node itself must run on the system clock). Without it, a rate other than
-1 stamps the frames on an audio clock that runs away from the node clock, as
-``ros2 bag play --rate`` without ``--clock`` does.
+``play_audio``). Exactly one of ``file``, ``say`` and ``bag`` names the source.
+
+Start: the node first waits until audio/mfcc has ``wait_for_subscribers`` subscribers (matched
+for 0.3 s, audio_source.StartGate), at most ``wait_for_subscribers_timeout_s`` (then it starts
+anyway, with a warning). Under ``ros2 launch`` every node is a process of its own and discovery
+takes a while: without the wait, the first blocks (best effort, not kept for late joiners)
+would be gone before the gesture node is matched. Under ``gesture run`` the gesture node is
+built before the player in the same process, so the wait is over after the 0.3 s settle.
+Audio time 0, the start time, is the node clock then + ``start_delay_s``; from there the
+audio clock runs at ``rate`` times the node clock.
+
+MFCC blocks are stamped with the audio time of their first row and published ``lead_s``
+(audio-clock seconds) before it. A scheduled gesture node emits frame t once it has the rows up
+to t + its lookahead (the receptive field, 66 frames for the bundled model, + 5 of centred
+smoothing = 4.73 s), so its frames leave ``lead_s`` - 4.73 s before their stamps; the default
+6.5 s leaves 1.77 s, of which 200 ms is the target and the rest absorbs scheduling stalls of
+a loaded machine (up to ~1.1 s measured on the 2-core development machine).
+
+With ``play_audio`` the sound card starts the audio at the start time. With ``publish_clock``
+the audio clock goes out on /clock from the start on (for a graph with use_sim_time; this node
+itself must run on the system clock). Without it, a rate other than 1 stamps the frames on an
+audio clock that runs away from the node clock, as ``ros2 bag play --rate`` without
+``--clock`` does. Blocks are released on a timer at twice the row rate (100 Hz with
+``publish_clock``, the /clock rate).
 
 ``audio/done`` (std_msgs/Bool, reliable, transient local) is False while playing and True
 once a non-looping source has been sent and has played to its end.
@@ -37,14 +52,16 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import Bool
 
-from gesture_node.audio_source import AudioOutput, load_source, ScheduledFeed
+from gesture_node import frames
+from gesture_node.audio_source import AudioOutput, load_source, ScheduledFeed, StartGate
 from gesture_node.bags import SAMPLE_FORMATS
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, OK, WARN
 from gesture_node.ros.shell import declare, Param, run_node
 
-TICK_S = 0.01       # publishing and /clock period
+CLOCK_TICK_S = 0.01     # /clock period (and the publishing period with publish_clock)
+MAX_TICK_S = 0.05
 
 
 def _sample_format(value):
@@ -80,11 +97,16 @@ PARAMS = (
           read_only=True),
     Param('rate', 1.0, 'playback speed factor', floating=(0.05, 20.0), read_only=True),
     Param('loop', False, 'repeat the source forever', read_only=True),
-    Param('lead_s', 0.5, 'publish MFCC this far (audio-clock s) ahead of its stamp',
-          floating=(0.0, 60.0), read_only=True),
-    Param('publish_clock', False, 'publish /clock from the audio clock', read_only=True),
-    Param('start_delay_s', 0.5, 'audio time 0 = node start + this (s)', floating=(0.0, 3600.0),
+    Param('lead_s', 6.5, 'publish MFCC this far (audio-clock s) ahead of its stamp (a '
+          'scheduled gesture node needs 4.73 s + a margin)', floating=(0.0, 60.0),
           read_only=True),
+    Param('publish_clock', False, 'publish /clock from the audio clock', read_only=True),
+    Param('start_delay_s', 0.5, 'audio time 0 = start (subscribers there) + this (s)',
+          floating=(0.0, 3600.0), read_only=True),
+    Param('wait_for_subscribers', 1, 'start once audio/mfcc has this many subscribers (0: at '
+          'once)', integer=(0, 1000), read_only=True),
+    Param('wait_for_subscribers_timeout_s', 10.0, 'start anyway after waiting this long for '
+          'them (s)', floating=(0.0, 3600.0), read_only=True),
     Param('frame_id', 'audio', 'header.frame_id of audio/mfcc', read_only=True),
 )
 
@@ -118,33 +140,53 @@ class AudioPlayerNode(Node):
         group = MutuallyExclusiveCallbackGroup()
         self.diagnostics = DiagnosticsPublisher(self, 'playback', self.source.kind,
                                                 callback_group=group)
-        self.start_time = self._now() + values['start_delay_s']
-        self.feed.start(self.start_time)
+        self.gate = StartGate(values['wait_for_subscribers'],
+                              values['wait_for_subscribers_timeout_s'])
+        self.start_delay_s = values['start_delay_s']
+        self.start_time = None      # fixed by _start once the subscribers are there
         self.output = None
         if values['play_audio']:
             self.output = AudioOutput(self.source.audio, rate=values['rate'],
                                       loop=values['loop'],
                                       period_samples=self.feed.period_samples,
                                       device=values['audio_device'], clock=self._now)
-            self.output.start(self.start_time)
+            self.output.start()     # a device that does not open fails here, at start-up
         self.rows_sent = 0
         self.finished = False
         self.done.publish(Bool(data=False))
         if values['rate'] != 1.0 and not values['publish_clock']:
             self.get_logger().warning('rate != 1 without publish_clock: stamps follow the '
                                       'audio clock, not this node clock')
-        self.get_logger().info(f'playing {self.source.describe()}, starting in '
-                               f'{values["start_delay_s"]:g} s')
         if self.source.gaps:
             self.get_logger().warning(f'{self.source.name}: {self.source.gaps} gaps in the '
                                       'audio stamps, filled with silence')
-        self.timer = self.create_timer(TICK_S, self._tick, callback_group=group)
+        tick = (CLOCK_TICK_S if self.clock_publisher is not None
+                else min(MAX_TICK_S, max(CLOCK_TICK_S, 0.5 / (frames.FPS * values['rate']))))
+        self.timer = self.create_timer(tick, self._tick, callback_group=group)
 
     def _now(self):
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _start(self, now):
+        """Fix audio time 0: the MFCC schedule and the sound card start together."""
+        self.start_time = now + self.start_delay_s
+        self.feed.start(self.start_time)
+        if self.output is not None:
+            self.output.schedule(self.start_time)
+        if self.gate.timed_out:
+            self.get_logger().warning(
+                f'audio/mfcc has {self.gate.subscribers} of {self.gate.count} subscribers after '
+                f'{self.gate.timeout_s:g} s: starting anyway')
+        self.get_logger().info(f'playing {self.source.describe()}, starting in '
+                               f'{self.start_delay_s:g} s')
+
     def _tick(self):
         now = self._now()
+        if self.start_time is None:
+            if not self.gate.ready(now, self.mfcc.get_subscription_count()):
+                self._report(now)
+                return
+            self._start(now)
         for rows, stamp in self.feed.due(now):
             self.mfcc.publish(messages.mfcc_to_image(rows, stamp, self.frame_id))
             self.rows_sent += len(rows)
@@ -161,13 +203,24 @@ class AudioPlayerNode(Node):
             self.done.publish(Bool(data=True))
 
     def _report(self, now, publish_now=False):
+        if self.start_time is None:
+            self.diagnostics.update(
+                OK, f'waiting for audio/mfcc subscribers: {self.gate.subscribers} of '
+                f'{self.gate.count} ({self.gate.waited(now):.1f} s)',
+                source=self.source.describe(), subscribers=self.gate.subscribers)
+            return
         feed = self.feed
+        subscribers = self.mfcc.get_subscription_count()
         values = {'source': self.source.describe(), 'position_s': round(feed.position(now), 3),
                   'rate': feed.rate, 'loop': feed.loop, 'rows_sent': self.rows_sent,
-                  'lead_s': feed.lead_s, 'finished': self.finished}
+                  'lead_s': feed.lead_s, 'finished': self.finished,
+                  'subscribers': subscribers}
         level, text = OK, 'finished' if self.finished else 'playing'
         if now < self.start_time:
             text = f'starting in {self.start_time - now:.2f} s'
+        if self.gate.timed_out and subscribers < self.gate.count:
+            level, text = WARN, (f'{text}; started after {self.gate.timeout_s:g} s without its '
+                                 f'{self.gate.count} audio/mfcc subscribers ({subscribers} now)')
         if self.source.gaps:
             values['gaps'] = self.source.gaps
             level, text = WARN, f'{text}; {self.source.gaps} gaps in the bag filled with silence'
