@@ -219,9 +219,10 @@ def test_run_records_every_topic(tmp_path, tiny_model, speech):  # noqa: F811
     samples, rate = soundfile.read(speech)
     assert rows == features.num_frames(int(round(len(samples) * 16000 / rate)))
     body = messages['/gesture/body']
-    # every frame, then the ease to rest. KNOWN RACE (open): the recorder subscribes when it
-    # discovers a topic, so under load it can miss the first frame or two of gesture/body.
-    assert rows + 7 - 2 <= len(body) <= rows + 7
+    # every frame, then the ease to rest (7 frames), none lost: the recorder subscribed to the
+    # nodes' publishers before anything was published
+    assert len(body) == rows + 7
+    assert len(messages['/gesture/hands']) == len(messages['/gesture/face']) == rows + 7
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in body])
     np.testing.assert_allclose(np.diff(stamps), 1 / frames.FPS, atol=1e-6)
     first_row = messages['/audio/mfcc'][0].header.stamp
@@ -230,6 +231,37 @@ def test_run_records_every_topic(tmp_path, tiny_model, speech):  # noqa: F811
     assert messages['/audio/done'][-1].data is True
     names = {s.name for a in messages['/diagnostics'] for s in a.status}
     assert {'gesture: generator', 'audio_player: playback'} <= names
+
+
+def test_recorder_keeps_what_is_published_before_anything_spins(ros_context, tmp_path):
+    """Subscribed from the nodes' publishers at once; close() writes what is still queued."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import Int32
+    from gesture_node.ros.recorder_node import RecorderNode
+    source = rclpy.create_node('source', context=ros_context)
+    counts = source.create_publisher(Int32, 'counts', 10)
+    images = source.create_publisher(Image, 'images', qos_profile_sensor_data)
+    recorder = RecorderNode(tmp_path / 'early.mcap', {'source': source}, context=ros_context)
+    try:
+        for i in range(40):
+            counts.publish(Int32(data=i))
+            images.publish(Image(height=i))
+        recorded = recorder.close()
+    finally:
+        recorder.destroy_node()
+        source.destroy_node()
+    assert recorded['/counts'] == 40 and recorded['/images'] == 40
+    from rosbags.rosbag2 import Reader
+    store = bags.typestore()
+    with Reader(tmp_path / 'early') as reader:
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+        data = [store.deserialize_cdr(raw, c.msgtype).data for c, _, raw in reader.messages()
+                if c.topic == '/counts']
+    assert data == list(range(40))
+    assert qos['/images'].reliability.name == 'BEST_EFFORT'
+    assert qos['/counts'].reliability.name == 'RELIABLE'
 
 
 def test_duration_stops_a_looping_bag(tmp_path, tiny_model, speech, capsys):  # noqa: F811

@@ -140,7 +140,7 @@ def run_graph(names, parameters, duration=None, record=None, context=None, stop=
         runner = rclpy.create_node('gesture_run', context=context)
         done = _DoneWatch(runner)
         if record:
-            recorder = RecorderNode(record, list(nodes), context=context)
+            recorder = RecorderNode(record, nodes, context=context)   # before any spin
         executor = MultiThreadedExecutor(context=context)
         for node in [runner, *nodes.values(), *([recorder] if recorder else [])]:
             executor.add_node(node)
