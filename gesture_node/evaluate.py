@@ -13,11 +13,15 @@
 # limitations under the License.
 
 """
-``gesture evaluate MODEL DATA [--json F] [--baseline M ...]``: the metrics table of a model.
+``gesture evaluate MODEL DATA [DATA ...] [--json F] [--baseline M ...]``: metrics tables.
 
-DATA is a folder of clips (:mod:`gesture_node.clips`, e.g. ``gesture import beat2``'s
-``heldout/`` or annotated video). Every clip's audio is turned into MFCC frames and every
-model generates from them; the rows of the table are
+Each DATA is a folder of clips (:mod:`gesture_node.clips`): ``gesture import beat2``'s
+``heldout/``, a ``gesture annotate`` output folder (video of a person talking), a synthetic
+corpus. Every DATA gets its own table (the models are loaded, the FGD encoder and the sync
+classifiers trained, once). Every clip's audio is turned into MFCC frames and every model
+generates from them - the generator is fully convolutional, so clips of any length count,
+also those shorter than the 64-frame training window (a GRID video gives 44 frames; such clips
+only give no FGD windows). The rows of a table are
 
 * ``ground truth``: the clips' own motion (the reference values: L1 0, jaw r 1, and what real
   motion scores on the reference-free metrics),
@@ -33,7 +37,11 @@ aggregated as weighted means: L1 / L2 by their confidence weights, BC by motion 
 time by pauses that reached rest, the rest by frames; bone error is the worst frame. The jaw
 of the ground truth counts at frames with ``confidence_face`` > 0, or at all frames of a clip
 whose ``confidence_face`` is 0 throughout but whose ``jawOpen`` track varies (the BEAT2
-importer keeps the jaw for evaluation that way). FGD uses ``models/fgd_encoder.onnx``
+importer keeps the jaw for evaluation that way). Annotated video can lack a body: a face
+close-up has body confidence 0 and the tracker's guess of the arms in its clips. The
+reference-free body metrics (BC, beats/s, L1div, jerk, bone lengths, rest) of *real* motion
+(ground truth, wrong audio) count only clips whose arms are tracked (:meth:`EvalClip.
+body_tracked`); the models' motion is scored on every clip. FGD uses ``models/fgd_encoder.onnx``
 (:mod:`gesture_node.fgd`) when present, windows of 64 frames every 4, each row against the
 ground truth ("FGD skipped: no encoder" otherwise). ``--sync-test TRAIN`` runs the
 sync / off-sync experiment (:mod:`gesture_node.sync_test`): classifiers trained on TRAIN,
@@ -63,6 +71,10 @@ MEAN_POSE = 'mean pose'
 WRONG_AUDIO = 'wrong audio'
 FGD_STRIDE = 4
 JAW = frames.FACE['jawOpen']
+ARMS = [frames.BODY[f'{side}_{part}'] for side in frames.HAND_SIDES
+        for part in ('shoulder', 'elbow', 'wrist')]
+BODY_FREE = ('bc', 'beats_per_s', 'l1div', 'jerk', 'bone_error_max', 'bone_frames_over_20',
+             'rest_s', 'rest_reached')      # reference-free metrics of the body and hands
 # key, header, format, aggregation, description
 COLUMNS = (
     ('body_l1', 'body L1', '{:.4f}', 'mean', 'body keypoint L1 (m), confidence-masked'),
@@ -101,6 +113,11 @@ class EvalClip:
             return conf
         jaw = self.sequence.face[:, JAW]
         return np.full(len(jaw), float(np.ptp(jaw)) > 1e-6)
+
+    def body_tracked(self):
+        """Tell whether the clip's arms are real: confident in at least half its frames."""
+        arms = self.confidence['confidence_body'][:, ARMS]
+        return bool(np.mean(arms.min(axis=1) > 0) >= 0.5)
 
     def decoder_arrays(self, seq):
         """Aligned {'mfcc', 'body', 'hands'} arrays with ``seq``'s motion (sync test input)."""
@@ -162,8 +179,13 @@ def wrong_audio_sequences(eval_clips):
     return out
 
 
-def clip_metrics(seq, clip):
-    """Metrics of motion ``seq`` for ``clip``: {key: (value or None, weight)}."""
+def clip_metrics(seq, clip, body_real=True):
+    """
+    Metrics of motion ``seq`` for ``clip``: {key: (value or None, weight)}.
+
+    ``body_real`` False (real motion whose arms were not tracked): the :data:`BODY_FREE`
+    metrics are None.
+    """
     gt, conf = clip.sequence, clip.confidence
     t = len(gt)
     points = metrics.keypoints(seq)
@@ -173,7 +195,7 @@ def clip_metrics(seq, clip):
     bc_scores = metrics.beat_scores(beats, metrics.audio_onsets(clip.audio))
     rest, n_pauses = metrics.rest_times(seq.body, clip.loudness)
     bones = metrics.bone_length_error(seq.body)
-    return {
+    out = {
         'body_l1': (metrics.masked_l1(seq.body, gt.body, conf['confidence_body']),
                     float(conf['confidence_body'].sum())),
         'hands_l1': (metrics.masked_l1(seq.hands.reshape(t, -1, 3), gt.hands.reshape(t, -1, 3),
@@ -192,6 +214,9 @@ def clip_metrics(seq, clip):
         'rest_s': (float(np.mean(rest)) if rest else None, len(rest)),
         'rest_reached': (len(rest) / n_pauses if n_pauses else None, n_pauses),
     }
+    if not body_real:
+        out.update({key: (None, 0) for key in BODY_FREE})
+    return out
 
 
 def aggregate(per_clip):
@@ -232,12 +257,42 @@ def evaluate(model_path, data, baselines=(), fgd_encoder='auto', sync_train=None
     ``fgd_encoder``: 'auto' (the bundled encoder if there is one), a path, or None (no FGD).
     ``sync_train``: a clip folder to train the sync classifiers on (None: no sync test).
     """
+    return evaluate_datasets(model_path, [data], baselines, fgd_encoder, sync_train,
+                             sync_steps, threads, progress)[0]
+
+
+def evaluate_datasets(model_path, datasets, baselines=(), fgd_encoder='auto', sync_train=None,
+                      sync_steps=None, threads=1, progress=True):
+    """
+    Evaluate on each folder of ``datasets``; return one report per folder, in order.
+
+    The models, the FGD encoder and the sync classifiers are loaded or trained once; the
+    arguments are those of :func:`evaluate`.
+    """
     def log(message):
         if progress:
             print(f'evaluate: {message}', file=sys.stderr)
+    if not datasets:
+        raise GestureError('evaluate needs at least one DATA folder')
     models = [(p, runtime.GestureModel.load(p, threads=threads))
               for p in [model_path, *baselines]]
-    eval_clips = load_eval_clips(data, log)
+    sets = [(data, load_eval_clips(data, log)) for data in datasets]
+    encoder_path = fgd.default_encoder_path() if fgd_encoder == 'auto' else fgd_encoder
+    encoder = fgd.FGDEncoder.load(encoder_path) if encoder_path is not None else None
+    sync = None
+    if sync_train is not None:
+        sync = _SyncTest(sync_train, sets[0][1], sync_steps, log)
+    reports = []
+    for data, eval_clips in sets:
+        reports.append({'model': os.fspath(model_path),
+                        'baselines': [os.fspath(b) for b in baselines],
+                        **_evaluate_set(models, data, eval_clips, encoder, encoder_path, sync,
+                                        log)})
+    return reports
+
+
+def _evaluate_set(models, data, eval_clips, encoder, encoder_path, sync, log):
+    """Evaluate the loaded models on one dataset; return its report (rows, notes, ...)."""
     notes = []
     rows = {GROUND_TRUTH: [c.sequence for c in eval_clips]}
     for name, (path, model) in zip(_row_names(models), models):
@@ -248,54 +303,76 @@ def evaluate(model_path, data, baselines=(), fgd_encoder='auto', sync_train=None
     rows[MEAN_POSE] = [mean_pose_sequence(models[0][1].card, len(c.sequence))
                        for c in eval_clips]
     rows[WRONG_AUDIO] = wrong_audio_sequences(eval_clips)
+    tracked = [c.body_tracked() for c in eval_clips]
+    real = {GROUND_TRUTH: tracked,
+            WRONG_AUDIO: tracked[1:] + tracked[:1] if len(eval_clips) > 1 else tracked}
     table = {}
     for name, sequences in rows.items():
-        table[name] = aggregate([clip_metrics(s, c) for s, c in zip(sequences, eval_clips)])
+        body_real = real.get(name, [True] * len(eval_clips))
+        table[name] = aggregate([clip_metrics(s, c, ok)
+                                 for s, c, ok in zip(sequences, eval_clips, body_real)])
         log(f'{name}: metrics done')
-    encoder_path = fgd.default_encoder_path() if fgd_encoder == 'auto' else fgd_encoder
-    if encoder_path is None:
+    if not all(tracked):
+        notes.append(f'{tracked.count(False)} of {len(tracked)} clip(s) without tracked arms: '
+                     f'no body metrics of real motion from them')
+    short = sum(len(c.sequence) < fgd.WINDOW for c in eval_clips)
+    if short:
+        notes.append(f'{short} clip(s) shorter than {fgd.WINDOW} frames: no FGD windows from '
+                     f'them')
+    if encoder is None:
         notes.append('FGD skipped: no encoder (train one with --train-fgd-encoder DATA)')
     else:
-        encoder = fgd.FGDEncoder.load(encoder_path)
         reference = _fgd_windows(rows[GROUND_TRUTH])
         if len(reference) < 2:
             notes.append(f'FGD skipped: fewer than 2 windows of {fgd.WINDOW} frames in {data}')
         else:
-            real = encoder.features(reference)
+            features_real = encoder.features(reference)
             for name, sequences in rows.items():
                 table[name]['fgd'] = metrics.frechet_distance(
-                    real, encoder.features(_fgd_windows(sequences)))
+                    features_real, encoder.features(_fgd_windows(sequences)))
             notes.append(f'FGD: {encoder_path}, {len(reference)} windows of {fgd.WINDOW} '
                          f'frames')
-    sync = None
-    if sync_train is not None:
-        sync = _sync_columns(sync_train, eval_clips, rows, table, sync_steps, log)
-    return {'model': os.fspath(model_path), 'baselines': [os.fspath(b) for b in baselines],
-            'data': os.fspath(data), 'clips': [c.name for c in eval_clips],
+    sync_report = sync.columns(eval_clips, rows, table) if sync is not None else None
+    return {'data': os.fspath(data), 'clips': [c.name for c in eval_clips],
             'frames': int(sum(len(c.sequence) for c in eval_clips)),
             'columns': {key: desc for key, _, _, _, desc in COLUMNS},
-            'rows': table, 'fgd_encoder': encoder_path, 'sync_test': sync, 'notes': notes}
+            'rows': table, 'fgd_encoder': encoder_path, 'sync_test': sync_report,
+            'notes': notes}
 
 
-def _sync_columns(sync_train, eval_clips, rows, table, steps, log):
-    """Run the sync experiment; add 'sync_W' accuracies to every row of ``table``."""
-    try:
-        from gesture_node import sync_test
-    except ImportError as e:
-        raise GestureError(f'--sync-test needs torch, the training extra ({e})') from None
-    train = [c.decoder_arrays(c.sequence) for c in load_eval_clips(sync_train)]
-    heldout = [c.decoder_arrays(c.sequence) for c in eval_clips]
-    log(f'sync test: training {len(sync_test.WINDOWS)} classifiers on {sync_train}')
-    results, classifiers = sync_test.sync_experiment(
-        train, heldout, steps=steps or sync_test.STEPS)
-    for name, sequences in rows.items():
-        for window in sync_test.WINDOWS:
-            acc = None
-            if window in classifiers:
-                arrays = [c.decoder_arrays(s) for c, s in zip(eval_clips, sequences)]
-                acc, _ = sync_test.accuracy(classifiers[window], arrays)
-            table[name][f'sync_{window}'] = acc
-    return {'train': os.fspath(sync_train), 'results': {str(w): r for w, r in results.items()}}
+class _SyncTest:
+    """The sync / off-sync classifiers, trained once on a clip folder, applied to every set."""
+
+    def __init__(self, sync_train, first_heldout, steps, log):
+        try:
+            from gesture_node import sync_test
+        except ImportError as e:
+            raise GestureError(f'--sync-test needs torch, the training extra ({e})') from None
+        self.module, self.train_folder = sync_test, sync_train
+        train = [c.decoder_arrays(c.sequence) for c in load_eval_clips(sync_train)]
+        heldout = [c.decoder_arrays(c.sequence) for c in first_heldout]
+        log(f'sync test: training {len(sync_test.WINDOWS)} classifiers on {sync_train}')
+        self.trained, self.classifiers = sync_test.sync_experiment(
+            train, heldout, steps=steps or sync_test.STEPS)
+
+    def columns(self, eval_clips, rows, table):
+        """Add 'sync_W' accuracies to every row of ``table``; return the set's sync results."""
+        results = {}
+        heldout = [c.decoder_arrays(c.sequence) for c in eval_clips]
+        for window, trained in self.trained.items():
+            result = dict(trained, accuracy=None, pairs=0)
+            if window in self.classifiers:
+                result['accuracy'], result['pairs'] = self.module.accuracy(
+                    self.classifiers[window], heldout)
+            results[str(window)] = result
+        for name, sequences in rows.items():
+            for window in self.module.WINDOWS:
+                acc = None
+                if window in self.classifiers:
+                    arrays = [c.decoder_arrays(s) for c, s in zip(eval_clips, sequences)]
+                    acc, _ = self.module.accuracy(self.classifiers[window], arrays)
+                table[name][f'sync_{window}'] = acc
+        return {'train': os.fspath(self.train_folder), 'results': results}
 
 
 def format_table(report):
@@ -318,6 +395,12 @@ def format_table(report):
     return '\n'.join(lines + report['notes'])
 
 
+def dataset_labels(folders):
+    """Short names of dataset folders: their base names, numbered where two are the same."""
+    names = [os.path.basename(os.path.normpath(os.fspath(f))) or os.fspath(f) for f in folders]
+    return [f'{n}-{i + 1}' if names.count(n) > 1 else n for i, n in enumerate(names)]
+
+
 def record_in_card(model_path, name, report):
     """Store ``report`` in the card of ``model_path`` as metrics[name] (atomic rewrite)."""
     card, _ = card_mod.load_model_files(model_path)
@@ -329,8 +412,13 @@ def record_in_card(model_path, name, report):
 def add_arguments(parser):
     """Add the ``gesture evaluate`` arguments to ``parser``."""
     parser.add_argument('model', nargs='?', help='model .onnx (its .json card beside it)')
-    parser.add_argument('data', nargs='?', help='folder of evaluation clips (.npz)')
-    parser.add_argument('--json', metavar='F', help='also write the report as JSON to F')
+    parser.add_argument('data', nargs='*', metavar='DATA',
+                        help='folders of evaluation clips (.npz): a BEAT2 held-out folder, a '
+                             '`gesture annotate` output folder, ...; one table each (clips of '
+                             'any length, also shorter than a training window)')
+    parser.add_argument('--json', metavar='F',
+                        help='also write the report as JSON to F (several DATA: {"model", '
+                             '"datasets": [report, ...]})')
     parser.add_argument('--baseline', metavar='M', nargs='+', action='extend', default=[],
                         help='more models to compare (one row each)')
     parser.add_argument('--fgd-encoder', metavar='PATH', default='auto',
@@ -350,7 +438,8 @@ def add_arguments(parser):
     parser.add_argument('--threads', type=int, default=1, help='onnxruntime threads')
     parser.add_argument('--record-in-card', metavar='NAME',
                         help="also store the report in the model's card under metrics.NAME "
-                             '(the ONNX and its checksum are unchanged)')
+                             '(several DATA: metrics.NAME/FOLDER each; the ONNX and its '
+                             'checksum are unchanged)')
 
 
 def main(args):
@@ -361,18 +450,28 @@ def main(args):
         encoder = args.fgd_encoder_out if encoder == 'auto' else encoder
         if args.model is None:
             return
-    if args.model is None or args.data is None:
+    if args.model is None or not args.data:
         raise GestureError('evaluate needs MODEL and DATA (or --train-fgd-encoder DATA)')
     if args.sync_steps is not None and args.sync_steps < 1:
         raise GestureError(f'--sync-steps must be positive, not {args.sync_steps}')
-    report = evaluate(args.model, args.data, args.baseline, fgd_encoder=encoder,
-                      sync_train=args.sync_test, sync_steps=args.sync_steps,
-                      threads=args.threads)
-    print(format_table(report))
+    reports = evaluate_datasets(args.model, args.data, args.baseline, fgd_encoder=encoder,
+                                sync_train=args.sync_test, sync_steps=args.sync_steps,
+                                threads=args.threads)
+    labels = dataset_labels(args.data)
+    for label, report in zip(labels, reports):
+        if len(reports) > 1:
+            print(f'== {label}: {report["data"]}')
+        print(format_table(report))
+        if len(reports) > 1:
+            print()
     if args.record_in_card:
-        record_in_card(args.model, args.record_in_card, report)
+        for label, report in zip(labels, reports):
+            name = args.record_in_card if len(reports) == 1 else f'{args.record_in_card}/{label}'
+            record_in_card(args.model, name, report)
     if args.json:
+        out = reports[0] if len(reports) == 1 else {
+            'model': os.fspath(args.model), 'datasets': reports}
         with open(args.json + '.tmp', 'w', encoding='utf-8') as f:
-            json.dump(report, f, indent=1)
+            json.dump(out, f, indent=1)
             f.write('\n')
         os.replace(args.json + '.tmp', args.json)

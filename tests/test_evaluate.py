@@ -302,3 +302,58 @@ def test_beat2_ground_truth_row(tiny_model, tmp_path):  # noqa: F811
     assert gt['jaw_r_gt'] == pytest.approx(1.0)        # jaw-only track counts (conf_face 0)
     assert gt['face_l2'] is None                       # no face weights to compare
     assert 0.5 < gt['bc'] < 0.9 and report['frames'] > 900
+
+
+@pytest.fixture(scope='module')
+def face_only_data(tmp_path_factory):
+    """Three 3 s clips (45 frames, shorter than a window) without tracked arms, as GRID gives."""
+    folder = tmp_path_factory.mktemp('face_only')
+    for i in range(3):
+        clip = speech_like_clip(3.0, 400 + i)
+        clip.confidence['confidence_body'][:] = 0.0
+        clip.confidence['confidence_hands'][:] = 0.0
+        clips.save_clip(str(folder / f'short_{i}.npz'), clip)
+    return str(folder)
+
+
+def test_several_datasets_get_one_table_each(tiny_model, eval_data, face_only_data,  # noqa: F811
+                                             tmp_path, capsys):
+    """Two DATA: two tables and reports; short clips evaluate; card entries per folder."""
+    for suffix in ('.onnx', '.json'):
+        shutil.copy(tiny_model[:-5] + suffix, tmp_path / f'm{suffix}')
+    model, out = str(tmp_path / 'm.onnx'), tmp_path / 'report.json'
+    evaluate.main(parse([model, eval_data, face_only_data, '--fgd-encoder', 'none', '--json',
+                         str(out), '--record-in-card', 'test']))
+    printed = capsys.readouterr().out
+    labels = evaluate.dataset_labels([eval_data, face_only_data])
+    assert printed.count('ground truth') == 2 and f'== {labels[1]}: {face_only_data}' in printed
+    report = json.loads(out.read_text())
+    first, second = report['datasets']
+    assert report['model'] == model and first['data'] == eval_data
+    assert second['frames'] == 3 * features.num_frames(3 * SR) and len(second['clips']) == 3
+    assert any('3 clip(s) shorter than 64 frames' in n for n in second['notes'])
+    with open(tmp_path / 'm.json') as f:
+        recorded = json.load(f)['metrics']
+    assert set(recorded) >= {f'test/{labels[0]}', f'test/{labels[1]}'}
+    rows = second['rows']
+    assert rows['tiny']['jaw_r_loudness'] is not None and rows['tiny']['l1div'] > 0
+    assert rows['ground truth']['body_l1'] is None and rows['ground truth']['face_l2'] == 0.0
+    for key in evaluate.BODY_FREE:       # the arms of these clips are not real motion
+        assert rows['ground truth'][key] is None and rows['wrong audio'][key] is None
+    assert rows['ground truth']['jaw_r_gt'] == pytest.approx(1.0)
+    assert any('3 of 3 clip(s) without tracked arms' in n for n in second['notes'])
+    assert first['rows']['ground truth']['l1div'] > 0.01    # tracked arms still count
+
+
+def test_one_dataset_keeps_the_single_report_format(tiny_model, face_only_data,  # noqa: F811
+                                                    tmp_path):
+    out = tmp_path / 'one.json'
+    evaluate.main(parse([tiny_model, face_only_data, '--fgd-encoder', 'none', '--json',
+                         str(out)]))
+    report = json.loads(out.read_text())
+    assert 'datasets' not in report and report['data'] == face_only_data
+
+
+def test_dataset_labels_are_folder_names_made_unique():
+    assert evaluate.dataset_labels(['a/oliver', 'b/grid/']) == ['oliver', 'grid']
+    assert evaluate.dataset_labels(['a/heldout', 'b/heldout']) == ['heldout-1', 'heldout-2']
