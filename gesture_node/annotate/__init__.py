@@ -17,9 +17,11 @@ Training data from ordinary video (the paper's §3.1): ``gesture annotate VIDEO.
 
 :mod:`.extract` runs MediaPipe 0.10.21 over every frame (raw tracks), :mod:`.postprocess` turns
 the tracks into 15 Hz clips with confidence masks, :mod:`.face_geometry` estimates face weights
-from the face mesh when no face landmarker model is given, :mod:`.batch` runs many videos in
-worker processes (resumable, with a summary) and :mod:`.preview` draws the tracks over the video
-beside the rendered character. MediaPipe is the optional 'video' extra
+from the face mesh when no face landmarker model is given, :mod:`.av_sync` checks that the
+jaw goes with the loudness of the speech (a file whose sound is out of step with its picture is
+flagged; ``--av-offset`` corrects it), :mod:`.batch` runs many videos in worker processes
+(resumable, with a summary) and :mod:`.preview` draws the tracks over the video beside the
+rendered character. MediaPipe is the optional 'video' extra
 (``pip install --no-deps -r requirements-video.txt``); it is imported only when a video is
 processed.
 """
