@@ -32,7 +32,12 @@ Utterances: a block whose first stamp is more than half a frame later than the r
 previous block (a gap), or earlier (a backwards jump: a bag that loops, a restarted source) ends
 the current utterance: the streamer is flushed (the offline edge handling) and a new one starts.
 When no block arrives for ``stream_timeout_s`` (on the clock the caller passes as ``now``), the
-utterance ends the same way. At the end of an utterance the pose eases to the rest pose
+utterance ends the same way, unless its input came ahead of its audio (scheduled: the player
+sends the MFCC seconds early) and its next frame is still more than ``FLUSH_GUARD_S`` from being
+due: then a delivery stall (a busy machine) is not the end of the speech, and the utterance goes
+on when the blocks come again, for up to ``MAX_HOLD_S`` of silence. Otherwise a stall of the
+player would end the utterance mid-speech: frames computed without their future audio, an ease
+to the rest pose, and a new utterance whose first frames repeat the ease frames' stamps. At the end of an utterance the pose eases to the rest pose
 (:func:`gesture_node.skeleton.rest_frame`) over ``rest_ease_s``, in frames stamped 1/15 s apart
 after the last one (after a gap only those before the next utterance's first frame).
 
@@ -66,6 +71,8 @@ MAX_LOOKAHEAD_MS = 10000.0
 RECENT_FRAMES = 450                     # latency statistics over the last 30 s of frames
 RECENT_HOPS = 300
 RATE_WINDOW_S = 2.0
+FLUSH_GUARD_S = 0.5     # an utterance that has gone silent is flushed this long before it is due
+MAX_HOLD_S = 2.0        # ... and at most this long after its last block
 
 
 @dataclass
@@ -258,8 +265,12 @@ class GestureStream:
 
     def poll(self, now):
         """End the utterance when no block came for ``stream_timeout_s``; return its frames."""
-        if self._gen is None or float(now) - self._last_input <= self.stream_timeout_s:
+        now = float(now)
+        if self._gen is None or now - self._last_input <= self.stream_timeout_s:
             return []
+        if (self._row_stamps and self._row_stamps[0] - now > FLUSH_GUARD_S
+                and now - self._last_input <= MAX_HOLD_S):
+            return []       # input ahead of its audio: its next frame is not due yet
         self.timeouts += 1
         self.last_event = f'stream stopped: no audio/mfcc for {self.stream_timeout_s:g} s'
         return self._end_utterance(ease_before=None)

@@ -31,7 +31,12 @@ frame arrives.
   ``live_latency_beyond_lookahead_ms_p95`` <= 100 (capture, compute, two DDS hops).
 * scheduled: the audio_player plays a speech file in a loop, the gesture node runs in scheduled
   mode. ``scheduled_lead_ms_*`` = stamp - arrival: how long before its audio a frame is there
-  (target >= 200 ms).
+  (target >= 200 ms for every frame; ``scheduled_late_frames`` counts those after their stamp).
+  The node can emit frame t only once the MFCC up to t + 71 frames (receptive field + centred
+  smoothing, 4.73 s) is in, and the player sends it ``lead_s`` ahead (6.5 s in bench.yaml), so
+  a frame leaves about lead_s - 4.73 s = 1.77 s early; what is left of that margin after the
+  graph's own scheduling is the lead. With 5.5 s (0.77 s) a stall of the graph process of about
+  1 s (seen on the shared 2-core machine, and reproduced with SIGSTOP) made frames 0.2-0.3 s late.
 
 Both sources are continuous (a capture that never stops, a looping file), so a run is one
 utterance and every 15 Hz stamp between the first and the last frame received is expected. A

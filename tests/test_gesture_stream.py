@@ -126,9 +126,9 @@ def test_timeout_flushes_and_eases_to_rest(model, speech_mfcc):
     stream = GestureStream(model, mode='scheduled', rest_ease_s=0.5, stream_timeout_s=0.3)
     mfcc = speech_mfcc[:80]
     out = []
-    for i in range(0, len(mfcc), 10):
-        out += stream.push(mfcc[i:i + 10], T0 + i / frames.FPS, now=i / frames.FPS)
-    last_input = (len(mfcc) - 10) / frames.FPS
+    for i in range(0, len(mfcc), 10):      # each block arrives 0.1 s after its audio
+        out += stream.push(mfcc[i:i + 10], T0 + i / frames.FPS, now=T0 + (i + 10) / frames.FPS)
+    last_input = T0 + len(mfcc) / frames.FPS
     assert stream.poll(last_input + 0.29) == []
     tail = stream.poll(last_input + 0.31)
     assert stream.timeouts == 1 and not stream.streaming_now
@@ -149,6 +149,42 @@ def test_timeout_flushes_and_eases_to_rest(model, speech_mfcc):
     d = np.linalg.norm(ease[0].body - ease[0].body[-1], axis=1)
     assert np.all(np.diff(d) <= 1e-6)
     assert stream.poll(last_input + 5.0) == []          # nothing more until new audio
+
+
+def test_input_ahead_of_its_audio_survives_a_delivery_stall(model, speech_mfcc):
+    """Scheduled blocks 6.5 s early: 1.2 s without input is no end; the real end still is."""
+    stream = GestureStream(model, mode='scheduled', rest_ease_s=0.5, stream_timeout_s=0.3)
+    mfcc = speech_mfcc[:150]
+    lead = 6.5
+
+    def push(i, n):
+        return stream.push(mfcc[i:i + n], T0 + i / frames.FPS, now=T0 + i / frames.FPS - lead)
+
+    out = [part for i in range(0, 90) for part in push(i, 1)]
+    stalled = T0 + 89 / frames.FPS - lead
+    assert stream.poll(stalled + 1.2) == [] and stream.streaming_now    # 1.2 s: still held
+    out += push(90, 18)                                                 # the backlog
+    out += [part for i in range(108, len(mfcc)) for part in push(i, 1)]
+    assert stream.timeouts == 0 and stream.utterances == 1
+    last_input = T0 + (len(mfcc) - 1) / frames.FPS - lead
+    due = T0 + (len(mfcc) - 71) / frames.FPS          # stamp of the first frame still to come
+    assert due - last_input == pytest.approx(lead - 70 / frames.FPS)
+    flush_at = due - 0.5                              # FLUSH_GUARD_S before it is due
+    assert stream.poll(flush_at - 0.05) == [] and stream.streaming_now
+    out += stream.poll(flush_at + 0.05)
+    assert stream.timeouts == 1
+    stamps, seq = speech_frames(out)
+    assert_sequences_close(seq, model.generate(mfcc))    # one utterance, exactly offline
+    np.testing.assert_allclose(stamps, T0 + np.arange(len(mfcc)) / frames.FPS, atol=1e-9)
+    assert sum(len(p) for p in out if p.easing) == 7
+
+
+def test_silence_is_held_at_most_max_hold(model, speech_mfcc):
+    """Stamps far ahead of the clock (an audio clock that runs away): ended after 2 s."""
+    stream = GestureStream(model, mode='scheduled', stream_timeout_s=0.3)
+    stream.push(speech_mfcc[:100], T0 + 500.0, now=T0)
+    assert stream.poll(T0 + 1.9) == [] and stream.streaming_now
+    assert stream.poll(T0 + 2.1) and stream.timeouts == 1
 
 
 def test_gap_and_backwards_jump_start_new_utterances(model, speech_mfcc):

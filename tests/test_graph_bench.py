@@ -22,10 +22,12 @@ scheduled graph, each a ``gesture run`` subprocess measured over loopback DDS.
 
 import json
 import os
+import pathlib
 import time
 
 import numpy as np
 import pytest
+import yaml
 
 from conftest import shared_file
 from gesture_node import frames
@@ -33,6 +35,7 @@ from gesture_node import graph_bench
 from gesture_node.errors import GestureError
 
 SECONDS = 8.0
+REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
 def grid(n, start=100.0, skip=()):
@@ -96,14 +99,16 @@ def test_quick_run_returns_flat_json_with_every_key(result):
 
 
 def test_scheduled_frames_come_ahead_of_their_stamps(result):
-    # Frames arrive ahead of their audio (5.5 s lead - 4.7 s of look-ahead). KNOWN BUG, open in
-    # the ROS-graph issue: in some runs 10-14 % of the frames arrive up to 230 ms after their
-    # stamp (seen with and without the player's wait for a subscriber); the benchmark reports
-    # it (scheduled_lead_ms_min, scheduled_late_frames) and its target fails. This test only
-    # guards the bulk of the stream until that is fixed.
+    # The player sends the MFCC lead_s ahead, the gesture node needs 66 + 5 frames of it: every
+    # frame leaves lead_s - 4.73 s before its stamp, and none less than the 200 ms target.
+    lead_s = yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text())[
+        'audio_player']['ros__parameters']['lead_s']
+    expected_ms = (lead_s - (66 + 5) / frames.FPS) * 1e3
+    assert result['scheduled_late_frames'] == 0
+    assert result['scheduled_lead_ms_min'] >= 200.0
+    assert result['scheduled_lead_ms_p50'] == pytest.approx(expected_ms, abs=150.0)
     assert result['scheduled_lead_ms_min'] <= result['scheduled_lead_ms_p50']
-    assert 200.0 < result['scheduled_lead_ms_p50'] < 5500.0
-    assert result['scheduled_late_frames'] <= 0.25 * result['scheduled_frames_measured']
+    assert result['scheduled_frames_measured'] >= 0.9 * frames.FPS * SECONDS
     assert result['scheduled_frames_expected'] >= 0.9 * frames.FPS * SECONDS
     assert 0 <= result['scheduled_dropped_frames'] <= result['scheduled_frames_expected']
     assert 0.0 < result['cpu_percent_audio_player_plus_gesture'] < 100.0 * os.cpu_count()

@@ -79,7 +79,8 @@ PARAMS = (
     Param('threads', 1, 'onnxruntime intra-op threads', read_only=True, integer=(1, 64)),
     Param('rest_ease_s', 0.5, 'ease to the rest pose over this long when an utterance ends',
           floating=(0.0, 10.0)),
-    Param('stream_timeout_s', 0.3, 'no audio/mfcc for this long ends the utterance',
+    Param('stream_timeout_s', 0.3, 'no audio/mfcc for this long ends the utterance (input '
+          'sent ahead: once its next frame is 0.5 s from due, at most 2 s)',
           floating=(0.01, 60.0)),
     Param('frame_id', messages.BODY_FRAME, 'header.frame_id of the gesture messages',
           read_only=True),
