@@ -37,9 +37,10 @@ sends the MFCC seconds early) and its next frame is still more than ``FLUSH_GUAR
 due: then a delivery stall (a busy machine) is not the end of the speech, and the utterance goes
 on when the blocks come again, for up to ``MAX_HOLD_S`` of silence. Otherwise a stall of the
 player would end the utterance mid-speech: frames computed without their future audio, an ease
-to the rest pose, and a new utterance whose first frames repeat the ease frames' stamps. At the end of an utterance the pose eases to the rest pose
-(:func:`gesture_node.skeleton.rest_frame`) over ``rest_ease_s``, in frames stamped 1/15 s apart
-after the last one (after a gap only those before the next utterance's first frame).
+to the rest pose, and a new utterance whose first frames repeat the ease frames' stamps. At
+the end of an utterance the pose eases to the rest pose (:func:`gesture_node.skeleton.rest_frame`)
+over ``rest_ease_s``, in frames stamped 1/15 s apart after the last one (after a gap only those
+before the next utterance's first frame).
 
 Accounting: :meth:`GestureStream.published` takes the clock time frames went out and keeps the
 latency (publish time - stamp) of the recent frames, and :meth:`GestureStream.push` the age of
