@@ -64,6 +64,7 @@ from gesture_node import fgd
 from gesture_node import frames
 from gesture_node import metrics
 from gesture_node import runtime
+from gesture_node import speech_eval
 from gesture_node.errors import GestureError
 
 GROUND_TRUTH = 'ground truth'
@@ -291,6 +292,25 @@ def evaluate_datasets(model_path, datasets, baselines=(), fgd_encoder='auto', sy
     return reports
 
 
+def evaluate_on_speech(model_path, speech, data, baselines=(), threads=1, progress=True):
+    """
+    Score the models on real speech without motion (``--speech``); return the speech report.
+
+    The wrong-audio row takes its real motion from the clips of ``data`` whose arms are
+    tracked (see :mod:`gesture_node.speech_eval`).
+    """
+    def log(message):
+        if progress:
+            print(f'evaluate: {message}', file=sys.stderr)
+    models = [(p, runtime.GestureModel.load(p, threads=threads))
+              for p in [model_path, *baselines]]
+    real = [c.sequence for c in load_eval_clips(data) if c.body_tracked()]
+    card = models[0][1].card
+    return speech_eval.evaluate_speech(
+        list(zip(_row_names(models), (m for _, m in models))), speech, real,
+        lambda n: mean_pose_sequence(card, n), log)
+
+
 def _evaluate_set(models, data, eval_clips, encoder, encoder_path, sync, log):
     """Evaluate the loaded models on one dataset; return its report (rows, notes, ...)."""
     notes = []
@@ -435,6 +455,10 @@ def add_arguments(parser):
                              'test on DATA (needs torch)')
     parser.add_argument('--sync-steps', type=int, default=None,
                         help='training steps per sync classifier (default 600)')
+    parser.add_argument('--speech', metavar='PATH', nargs='+', action='extend', default=[],
+                        help='also score the models on real speech without motion (audio '
+                             'files or folders of them): BC with a bootstrap interval, '
+                             'motion size, jaw, rest; wrong-audio row from the first DATA')
     parser.add_argument('--threads', type=int, default=1, help='onnxruntime threads')
     parser.add_argument('--record-in-card', metavar='NAME',
                         help="also store the report in the model's card under metrics.NAME "
@@ -457,6 +481,10 @@ def main(args):
     reports = evaluate_datasets(args.model, args.data, args.baseline, fgd_encoder=encoder,
                                 sync_train=args.sync_test, sync_steps=args.sync_steps,
                                 threads=args.threads)
+    speech = None
+    if args.speech:
+        speech = evaluate_on_speech(args.model, args.speech, args.data[0], args.baseline,
+                                    threads=args.threads)
     labels = dataset_labels(args.data)
     for label, report in zip(labels, reports):
         if len(reports) > 1:
@@ -464,13 +492,20 @@ def main(args):
         print(format_table(report))
         if len(reports) > 1:
             print()
+    if speech is not None:
+        print(('\n' if len(reports) == 1 else '') + '== real speech without motion')
+        print(speech_eval.format_table(speech))
     if args.record_in_card:
         for label, report in zip(labels, reports):
             name = args.record_in_card if len(reports) == 1 else f'{args.record_in_card}/{label}'
             record_in_card(args.model, name, report)
+        if speech is not None:
+            record_in_card(args.model, f'{args.record_in_card}/speech', speech)
     if args.json:
         out = reports[0] if len(reports) == 1 else {
             'model': os.fspath(args.model), 'datasets': reports}
+        if speech is not None:
+            out = dict(out, speech=speech)
         with open(args.json + '.tmp', 'w', encoding='utf-8') as f:
             json.dump(out, f, indent=1)
             f.write('\n')

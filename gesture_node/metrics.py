@@ -52,6 +52,8 @@ measure (all weights 0, a constant signal, no beats) is None, never a made-up nu
   follow speech; for each, the time from the pause's first frame until the body's mean joint
   distance to ``skeleton.rest_body()`` is below 0.05 m. A pause that ends (or a clip that ends)
   before that gives no time and counts as not reached.
+* ``bootstrap_ci``: percentile bootstrap (2000 resamples, seed 0) of a mean, e.g. BC over
+  pooled motion beats: the interval that says whether two BC values differ at all.
 * ``frechet_distance`` (FGD with motion-encoder features, Yoon et al. 2020):
   |mu_a - mu_b|^2 + tr(S_a + S_b - 2 (S_a S_b)^(1/2)) of Gaussians fitted to two feature sets.
 """
@@ -287,3 +289,14 @@ def frechet_distance(a, b):
     cross = np.trace(_sqrtm_psd(root_a @ s_b @ root_a))
     value = float(((mu_a - mu_b) ** 2).sum() + np.trace(s_a) + np.trace(s_b) - 2.0 * cross)
     return max(value, 0.0)
+
+
+def bootstrap_ci(values, n=2000, level=0.95, seed=0):
+    """Percentile bootstrap interval of the mean of ``values``: (low, high); None if empty."""
+    x = np.asarray(values, np.float64).reshape(-1)
+    if x.size == 0:
+        return None
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (n, x.size))].mean(axis=1)
+    tail = 50.0 * (1.0 - level)
+    return float(np.percentile(means, tail)), float(np.percentile(means, 100.0 - tail))

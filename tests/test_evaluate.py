@@ -22,6 +22,7 @@ import shutil
 
 import numpy as np
 import pytest
+import soundfile
 
 from conftest import shared_file
 from gesture_node import clips
@@ -31,6 +32,7 @@ from gesture_node import fgd
 from gesture_node import frames
 from gesture_node import metrics
 from gesture_node import skeleton
+from gesture_node import speech_eval
 from gesture_node.errors import GestureError
 from model_fixtures import make_model, tiny_model  # noqa: F401
 
@@ -357,3 +359,62 @@ def test_one_dataset_keeps_the_single_report_format(tiny_model, face_only_data, 
 def test_dataset_labels_are_folder_names_made_unique():
     assert evaluate.dataset_labels(['a/oliver', 'b/grid/']) == ['oliver', 'grid']
     assert evaluate.dataset_labels(['a/heldout', 'b/heldout']) == ['heldout-1', 'heldout-2']
+
+
+def write_speech(folder, count, seconds=8.0, seed=200):
+    """Write the audio of ``count`` speech-like clips as WAV files; return the folder."""
+    os.makedirs(folder, exist_ok=True)
+    for i in range(count):
+        clip = speech_like_clip(seconds, seed + i)
+        soundfile.write(os.path.join(folder, f'speech_{i}.wav'), clip.audio, SR)
+    return str(folder)
+
+
+def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_data,  # noqa: F811
+                                                            tmp_path, capsys):
+    speech = write_speech(tmp_path / 'speech', 3)
+    out = tmp_path / 'report.json'
+    evaluate.main(parse([tiny_model, eval_data, '--speech', speech, '--fgd-encoder', 'none',
+                         '--json', str(out)]))
+    printed = capsys.readouterr().out
+    assert '== real speech without motion' in printed and 'BC 95 % CI' in printed
+    report = json.loads(out.read_text())['speech']
+    assert report['files'] == ['speech_0', 'speech_1', 'speech_2']
+    assert abs(report['seconds'] - 24.0) < 0.2
+    rows = report['rows']
+    assert list(rows) == ['tiny', evaluate.MEAN_POSE, evaluate.WRONG_AUDIO]
+    still = rows[evaluate.MEAN_POSE]
+    assert still['bc'] is None and still['motion_beats'] == 0 and still['arm_speed'] == 0.0
+    wrong = rows[evaluate.WRONG_AUDIO]           # the eval clips' real, moving motion
+    assert wrong['motion_beats'] > 10 and wrong['arm_speed'] > 0.05
+    low, high = wrong['bc_ci']
+    assert low <= wrong['bc'] <= high and high - low < 0.5
+
+
+def test_speech_wrong_audio_motion_is_the_real_motion_cut_in_turn(eval_data):
+    real = [c.sequence for c in evaluate.load_eval_clips(eval_data)]
+    total = sum(len(s) for s in real)
+    pieces = speech_eval.wrong_audio_motion(real, [50, total, 7])
+    joined = np.concatenate([s.body for s in real])
+    assert [len(p) for p in pieces] == [50, total, 7]
+    np.testing.assert_array_equal(pieces[0].body, joined[:50])
+    np.testing.assert_array_equal(pieces[1].body, joined[(50 + np.arange(total)) % total])
+
+
+def test_speech_bad_paths_are_one_clear_error(tmp_path):
+    with pytest.raises(GestureError, match='no such file'):
+        speech_eval.speech_files([tmp_path / 'missing'])
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(GestureError, match='no audio files'):
+        speech_eval.speech_files([tmp_path / 'empty'])
+
+
+def test_bootstrap_interval_holds_the_mean_and_narrows_with_data():
+    rng = np.random.default_rng(0)
+    small, large = rng.random(30), rng.random(3000)
+    lo_s, hi_s = metrics.bootstrap_ci(small)
+    lo_l, hi_l = metrics.bootstrap_ci(large)
+    assert lo_s < small.mean() < hi_s and lo_l < large.mean() < hi_l
+    assert (hi_l - lo_l) < 0.2 * (hi_s - lo_s)
+    assert abs((hi_l - lo_l) - 2 * 1.96 * large.std() / np.sqrt(large.size)) < 0.005
+    assert metrics.bootstrap_ci([]) is None
