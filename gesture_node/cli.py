@@ -26,7 +26,6 @@ training) affects only the commands that need it. Errors for bad input are one l
 import argparse
 import importlib
 import importlib.util
-import os
 import sys
 
 from gesture_node import __version__
@@ -127,11 +126,10 @@ def _attach(parser, spec, command):
 def main(argv=None):
     """Entry point of the ``gesture`` console script; return the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if _wanted(argv, COMMANDS) == 'run' and 'numpy' not in sys.modules:
-        # The nodes do many small matrix products; a multi-threaded OpenBLAS leaves a worker
-        # spinning for each (graph_bench: 98 % of a core for microphone + gesture, 21-27 % with
-        # one thread). Read by OpenBLAS when numpy loads, so it is set before any import.
-        os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    if _wanted(argv, COMMANDS) == 'run':
+        # gesture run hosts the nodes: the same one-BLAS-thread rule as the node executables.
+        from gesture_node.blas_threads import limit_blas_threads
+        limit_blas_threads()
     try:
         parser = build_parser(argv)
         args = parser.parse_args(argv)

@@ -414,7 +414,7 @@ def test_graph_configs_are_params_files_for_ros(ros_context, tiny_model, graph, 
         gesture, _, _, player = made
         assert gesture.get_parameter('mode').value == 'scheduled'        # from the graph
         assert gesture.get_parameter('rest_ease_s').value == 0.5         # from gesture.yaml
-        assert player.get_parameter('lead_s').value == 5.5
+        assert player.get_parameter('lead_s').value == 6.5
         assert gesture.get_parameter('lookahead_ms').type_ == Parameter.Type.DOUBLE
     finally:
         for node in made:

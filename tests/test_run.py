@@ -82,7 +82,7 @@ def test_bundled_configs(name, robot, tmp_path):
     assert params['gesture']['mode'] == 'scheduled'
     assert params['audio_player']['file'] == str(tmp_path / 'a.wav')
     assert params['audio_player']['say'] == ''
-    assert params['audio_player']['lead_s'] == 5.5
+    assert params['audio_player']['lead_s'] == 6.5
     assert isinstance(params['gesture']['lookahead_ms'], float)
     assert params['retarget']['joint_map'] == 'social_robot'
 
