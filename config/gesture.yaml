@@ -9,5 +9,6 @@ gesture:
     smoothing: auto           # auto (live: causal, scheduled: centered), centered, causal, none
     threads: 1                # onnxruntime intra-op threads
     rest_ease_s: 0.5          # ease to the rest pose over this long when an utterance ends
-    stream_timeout_s: 0.3     # no audio/mfcc for this long ends the utterance
+    stream_timeout_s: 0.3     # no audio/mfcc for this long ends the utterance (input sent
+                              # ahead is held up to 2 s while its next frame is > 0.5 s from due)
     frame_id: gesture_body    # header.frame_id of the gesture messages

@@ -109,6 +109,8 @@ def test_session_options(tiny_model):  # noqa: F811
     assert options.intra_op_num_threads == 2
     assert options.execution_mode == runtime.ort.ExecutionMode.ORT_SEQUENTIAL
     assert options.graph_optimization_level == runtime.ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    for pool in ('intra_op', 'inter_op'):      # an idle node must not spin a thread pool
+        assert options.get_session_config_entry(f'session.{pool}.allow_spinning') == '0'
     with pytest.raises(GestureError, match='threads'):
         runtime.GestureModel.load(tiny_model, threads=0)
 
