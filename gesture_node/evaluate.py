@@ -65,6 +65,7 @@ from gesture_node import frames
 from gesture_node import metrics
 from gesture_node import runtime
 from gesture_node import speech_eval
+from gesture_node import tables
 from gesture_node.errors import GestureError
 
 GROUND_TRUTH = 'ground truth'
@@ -401,15 +402,10 @@ def format_table(report):
     extra = sorted({k for row in report['rows'].values() for k in row if k.startswith('sync_')},
                    key=lambda k: int(k.split('_')[1]))
     columns += [(k, f'sync{k.split("_")[1]}', '{:.0%}') for k in extra]
-    width = max(len(name) for name in report['rows']) + 2
-    cells = [[header for _, header, _ in columns]]
-    for row in report['rows'].values():
-        cells.append([fmt.format(row[key]) if row.get(key) is not None else '-'
-                      for key, _, fmt in columns])
-    col_w = [max(len(r[i]) for r in cells) + 2 for i in range(len(columns))]
-    lines = [''.ljust(width) + ''.join(c.rjust(w) for c, w in zip(cells[0], col_w))]
-    for name, row in zip(report['rows'], cells[1:]):
-        lines.append(name.ljust(width) + ''.join(c.rjust(w) for c, w in zip(row, col_w)))
+    lines = tables.text_table(
+        [header for _, header, _ in columns],
+        [(name, [fmt.format(row[key]) if row.get(key) is not None else '-'
+                 for key, _, fmt in columns]) for name, row in report['rows'].items()])
     lines.append(f'{len(report["clips"])} clip(s), {report["frames"]} frames '
                  f'({report["frames"] / frames.FPS:.1f} s) from {report["data"]}')
     return '\n'.join(lines + report['notes'])

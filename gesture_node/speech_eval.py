@@ -39,6 +39,7 @@ from gesture_node import audio
 from gesture_node import features
 from gesture_node import frames
 from gesture_node import metrics
+from gesture_node import tables
 from gesture_node.errors import GestureError
 
 AUDIO_EXTENSIONS = ('.wav', '.flac', '.mp3', '.ogg')
@@ -164,14 +165,10 @@ def format_table(report):
         if value is None:
             return '-'
         return fmt.format(*value) if key == 'bc_ci' else fmt.format(value)
-    cells = [[header for _, header, _, _ in COLUMNS]]
-    for row in report['rows'].values():
-        cells.append([cell(key, fmt, row.get(key)) for key, _, fmt, _ in COLUMNS])
-    width = max(len(n) for n in report['rows']) + 2
-    col_w = [max(len(r[i]) for r in cells) + 2 for i in range(len(COLUMNS))]
-    lines = [''.ljust(width) + ''.join(c.rjust(w) for c, w in zip(cells[0], col_w))]
-    for name, row in zip(report['rows'], cells[1:]):
-        lines.append(name.ljust(width) + ''.join(c.rjust(w) for c, w in zip(row, col_w)))
+    lines = tables.text_table(
+        [header for _, header, _, _ in COLUMNS],
+        [(name, [cell(key, fmt, row.get(key)) for key, _, fmt, _ in COLUMNS])
+         for name, row in report['rows'].items()])
     lines.append(f'real speech without motion: {len(report["files"])} file(s), '
                  f'{report["seconds"]:.1f} s from {", ".join(report["data"])}')
     return '\n'.join(lines)

@@ -15,6 +15,7 @@
 
 """Shared pytest fixtures: the real material in ../shared/data and small helpers."""
 
+import contextlib
 import os
 import pathlib
 
@@ -47,9 +48,9 @@ def shared_file(relative):
     return path
 
 
-@pytest.fixture
-def ros_context():
-    """Yield an initialised rclpy Context for one test (nodes and executors take ``context=``)."""
+@contextlib.contextmanager
+def rclpy_context():
+    """Initialise a fresh rclpy Context (one DDS participant) and shut it down afterwards."""
     rclpy = pytest.importorskip('rclpy')
     context = rclpy.context.Context()
     rclpy.init(context=context)
@@ -57,3 +58,10 @@ def ros_context():
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def ros_context():
+    """Yield an initialised rclpy Context for one test (nodes and executors take ``context=``)."""
+    with rclpy_context() as context:
+        yield context

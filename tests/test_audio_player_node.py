@@ -36,6 +36,7 @@ from std_msgs.msg import Bool
 import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
+from conftest import rclpy_context
 from gesture_node import bags, features
 from gesture_node.audio import load_audio
 from gesture_node.audio_source import LiveCapture
@@ -250,13 +251,8 @@ def test_done_is_latched(ros_context, speech):
 @pytest.fixture
 def second_context():
     """Another rclpy Context: another DDS participant, discovered as another process is."""
-    import rclpy
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    try:
+    with rclpy_context() as context:
         yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 def test_subscriber_that_appears_late_still_gets_frame_0(ros_context, second_context, speech):
