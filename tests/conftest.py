@@ -18,6 +18,7 @@
 import contextlib
 import os
 import pathlib
+import signal
 
 import pytest
 
@@ -27,6 +28,12 @@ from gesture_node import rosenv
 rosenv.configure_ros_environment(
     domain_id=int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID')
     else rosenv.free_domain_id())
+
+# A shell starts background jobs (`make test &`, a CI step in the background) with SIGINT ignored,
+# and an ignored signal stays ignored across exec: the `gesture` children the tests stop with
+# Ctrl-C would then never hear it. A Python handler here is reset to the default in each child.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED_DATA = pathlib.Path(os.environ.get('GESTURE_SHARED_DATA', REPO.parent / 'shared' / 'data'))

@@ -1078,28 +1078,6 @@ def add_emulator_arguments(parser):
     return parser
 
 
-def run_emulator_cli(args):
-    """
-    `gesture emulate dynamixel`: print the port path, serve until Ctrl-C; return 0.
-
-    `args` is an argparse Namespace made with add_emulator_arguments, or a list of strings.
-    """
-    if not isinstance(args, argparse.Namespace):
-        parser = add_emulator_arguments(argparse.ArgumentParser(
-            prog='gesture emulate dynamixel',
-            description='Emulate a Dynamixel Protocol 2.0 bus on a pseudo-terminal.'))
-        args = parser.parse_args(list(args))
-    emulator = DynamixelBusEmulator(parse_ids(args.ids), args.model, args.baud, args.link)
-    try:
-        with emulator:
-            print(emulator.port, flush=True)
-            while True:
-                time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
-    return 0
-
-
 class EmulatorProcess:
     """
     The emulator in a child process (as `gesture emulate dynamixel` runs it).
@@ -1116,8 +1094,8 @@ class EmulatorProcess:
         env = dict(os.environ)
         paths = [package_root] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else [])
         env['PYTHONPATH'] = os.pathsep.join(paths)
-        code = ('import sys; from gesture_node.emulators.dynamixel_bus import '
-                'run_emulator_cli; sys.exit(run_emulator_cli(sys.argv[1:]))')
+        code = ('import sys; from gesture_node.emulate import main; '
+                "sys.exit(main(['dynamixel', *sys.argv[1:]]))")
         servos = ['--joint-map', str(joint_map)] if joint_map is not None else [
             '--ids', str(ids), '--model', model]
         self.process = subprocess.Popen(
