@@ -93,6 +93,8 @@ COLUMNS = (
      'fraction of frames with a bone more than 20 % off'),
     ('rest_s', 'rest s', '{:.2f}', 'mean', 'seconds to within 5 cm of rest after a pause'),
     ('rest_reached', 'rested', '{:.0%}', 'mean', 'fraction of pauses > 0.5 s that reach rest'),
+    ('rest_in_time', 'rest<=0.5s', '{:.0%}', 'mean',
+     'fraction of pauses > 0.5 s at rest within 0.5 s of their start (the target)'),
     ('fgd', 'FGD', '{:.3f}', 'set', 'Frechet gesture distance to the ground truth'),
 )
 
@@ -215,6 +217,7 @@ def clip_metrics(seq, clip, body_real=True):
         'bone_frames_over_20': (metrics.frames_over(bones), t),
         'rest_s': (float(np.mean(rest)) if rest else None, len(rest)),
         'rest_reached': (len(rest) / n_pauses if n_pauses else None, n_pauses),
+        'rest_in_time': (metrics.rest_in_time(rest, n_pauses), n_pauses),
     }
     if not body_real:
         out.update({key: (None, 0) for key in BODY_FREE})

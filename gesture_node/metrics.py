@@ -71,6 +71,7 @@ LOUDNESS_FLOOR_DB = -60.0
 SILENCE_DB = -45.0              # quieter frames are silence (speech is at -20 dBFS)
 MIN_PAUSE_S = 0.5
 REST_EPSILON = 0.05             # m, mean body-joint distance that counts as "at rest"
+REST_TARGET_S = 0.5             # the product target: at rest within 0.5 s of a pause's start
 BONE_TOLERANCE = 0.2            # the product target: no bone more than 20 % off
 ONSET_N_FFT = 512
 ONSET_HOP = 160                 # 10 ms at 16 kHz
@@ -268,6 +269,11 @@ def rest_times(body, loudness, fps=frames.FPS, epsilon=REST_EPSILON):
         if at_rest.size:
             found.append(at_rest[0] / fps)
     return found, len(spans)
+
+
+def rest_in_time(times, n_pauses, limit_s=REST_TARGET_S):
+    """Fraction of ``n_pauses`` whose rest time (of ``times``) is at most ``limit_s``; or None."""
+    return sum(t <= limit_s for t in times) / n_pauses if n_pauses else None
 
 
 def _sqrtm_psd(s):

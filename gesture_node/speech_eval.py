@@ -52,6 +52,8 @@ COLUMNS = (
     ('l1div', 'L1div', '{:.4f}', 'L1 diversity (m), mean over files'),
     ('jaw_r_loudness', 'jaw~dB', '{:+.2f}', 'Pearson r of jawOpen with loudness, mean'),
     ('rest_reached', 'rested', '{:.0%}', 'fraction of pauses > 0.5 s that reach rest'),
+    ('rest_in_time', 'rest<=0.5s', '{:.0%}',
+     'fraction of pauses > 0.5 s at rest within 0.5 s of their start (the target)'),
     ('bone_frames_over_20', 'bone>20%', '{:.1%}', 'frames with a bone more than 20 % off'),
 )
 
@@ -103,7 +105,7 @@ def wrong_audio_motion(real_sequences, lengths):
 def sequence_metrics(sequences, speech):
     """Score ``sequences`` (one per speech clip) on ``speech``: the COLUMNS of one row."""
     scores, beats, speed, div, jaw, bones = [], 0, [], [], [], []
-    rested = pauses = 0
+    rested, pauses = [], 0
     seconds = 0.0
     for seq, clip in zip(sequences, speech):
         t = min(len(seq), len(clip.loudness))
@@ -118,7 +120,7 @@ def sequence_metrics(sequences, speech):
         if r is not None:
             jaw.append(r)
         found, n = metrics.rest_times(seq.body, clip.loudness[:t])
-        rested, pauses = rested + len(found), pauses + n
+        rested, pauses = rested + found, pauses + n
         bones.append(metrics.bone_length_error(seq.body))
     pooled = np.concatenate(scores)
     return {
@@ -129,7 +131,8 @@ def sequence_metrics(sequences, speech):
         'arm_speed': float(np.mean(speed)),
         'l1div': float(np.mean(div)),
         'jaw_r_loudness': float(np.mean(jaw)) if jaw else None,
-        'rest_reached': rested / pauses if pauses else None,
+        'rest_reached': len(rested) / pauses if pauses else None,
+        'rest_in_time': metrics.rest_in_time(rested, pauses),
         'bone_frames_over_20': metrics.frames_over(np.concatenate(bones)),
     }
 

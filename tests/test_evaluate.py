@@ -389,6 +389,9 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
     assert wrong['motion_beats'] > 10 and wrong['arm_speed'] > 0.05
     low, high = wrong['bc_ci']
     assert low <= wrong['bc'] <= high and high - low < 0.5
+    assert still['rest_in_time'] == still['rest_reached'] == 1.0     # it never left rest
+    for row in rows.values():
+        assert 0.0 <= row['rest_in_time'] <= row['rest_reached'] <= 1.0
 
 
 def test_speech_wrong_audio_motion_is_the_real_motion_cut_in_turn(eval_data):

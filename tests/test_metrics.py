@@ -172,6 +172,10 @@ def test_rest_time_after_a_pause():
     assert count == 1
     # mean offset 0.3 (1 - k / 29) < 0.05 first at k = 25 -> 25 / 15 s
     assert times == [pytest.approx(25 / FPS)]
+    assert metrics.rest_in_time(times, count) == 0.0            # 1.67 s: too slow
+    assert metrics.rest_in_time(times, count, limit_s=2.0) == 1.0
+    assert metrics.rest_in_time([0.2, 0.7], 4) == 0.25          # two pauses never rested
+    assert metrics.rest_in_time([], 0) is None
     never = body + np.array([0.0, 0.2, 0.0])
     assert metrics.rest_times(never, loud) == ([], 1)
     leading = np.full(n, -20.0)
