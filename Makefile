@@ -19,7 +19,7 @@ BIN := $(CURDIR)/$(VENV)/bin
 OUT ?= out
 PYTEST_ARGS ?=
 DEBIAN_PACKAGES := pulseaudio pulseaudio-utils espeak-ng ffmpeg sox libportaudio2 \
-	libasound2-plugins alsa-utils libsndfile1 libxml2-utils
+	libasound2-plugins alsa-utils libsndfile1 libxml2-utils liburdfdom-tools
 PROFILE := $(CURDIR)/gesture_node/share/fastdds_loopback.xml
 PACKAGE_FILES := setup.py setup.cfg package.xml
 

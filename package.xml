@@ -53,6 +53,7 @@
   <test_depend>ament_xmllint</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>liburdfdom-tools</test_depend>
   <!-- Test-only, pip (no rosdep key): python_speech_features, the MFCC reference. -->
 
   <export>
