@@ -22,11 +22,17 @@ once none came for ``timeout_s``. :class:`DynamixelDriver` runs it against a Dyn
 ``reconnect_interval_s``; ``status()`` sums up the bus for /diagnostics. :class:`MaestroDriver`
 does the same for hobby servos on a Pololu Maestro (serial Command Port or native USB); its
 pulse widths come from the joint map's MaestroBinding.pulse_us, the one owner of that mapping,
-through channels whose "angle" is the pulse width itself. Times are seconds on a steady clock
-(the hardware does not follow sim time).
+through channels whose "angle" is the pulse width itself. :class:`CycleThread` runs a
+driver's cycle at its rate in a thread of its own, so the bus keeps its timing however busy the
+node's executor is. Times are seconds on a steady clock (the hardware does not follow sim time).
 """
 
+import collections
 import math
+import threading
+import time
+
+import numpy as np
 
 from gesture_node.dynamixel import DynamixelBus, JointConfig
 from gesture_node.errors import GestureError
@@ -67,32 +73,40 @@ def _link_up(driver, t, reconnect):
 
 
 class CommandFollower:
-    """Commands in, safe goals out: hold the last command, ease to rest when they stop."""
+    """
+    Commands in, safe goals out: hold the last command, ease to rest when they stop.
+
+    Thread-safe: commands arrive on the node's executor threads, ticks on the bus thread.
+    """
 
     def __init__(self, limits, rate_hz, timeout_s):
         self.limits = limits
         self.filter = SafetyFilter(limits, rate_hz)
         self.watchdog = Watchdog(timeout_s)
         self._last_tick = None
+        self._lock = threading.Lock()
         self.commands = 0
 
     def reset(self, positions):
         """Start from measured ``positions`` (dict), standing still."""
-        self.filter.reset(positions)
-        self._last_tick = None
+        with self._lock:
+            self.filter.reset(positions)
+            self._last_tick = None
 
     def command(self, targets, t):
         """Take a dict joint -> target received at ``t``; other joints' names are ignored."""
-        self.filter.step(targets, 0.0)
-        self.watchdog.feed(t)
-        self.commands += 1
+        with self._lock:
+            self.filter.step(targets, 0.0)
+            self.watchdog.feed(t)
+            self.commands += 1
 
     def tick(self, t):
         """Advance to ``t``; return dict joint -> goal."""
-        dt = 1.0 / self.filter.rate_hz if self._last_tick is None else t - self._last_tick
-        self._last_tick = t
-        targets = self.limits.rest_pose() if self.watchdog.expired(t) else None
-        return self.filter.step(targets, max(dt, 0.0))
+        with self._lock:
+            dt = 1.0 / self.filter.rate_hz if self._last_tick is None else t - self._last_tick
+            self._last_tick = t
+            targets = self.limits.rest_pose() if self.watchdog.expired(t) else None
+            return self.filter.step(targets, max(dt, 0.0))
 
     def idle(self, t):
         """Whether commands have stopped (the joints are easing to, or holding, rest)."""
@@ -315,3 +329,77 @@ class MaestroDriver:
             return WARN, 'Maestro errors: ' + ', '.join(sorted(self.errors_seen)), values
         idle = ' (no joint_commands: easing to rest)' if self.follower.idle(t) else ''
         return OK, f'{len(self.joint_names)} channels driven{idle}', values
+
+
+class CycleThread:
+    """
+    Call ``cycle(t)`` every ``1 / rate_hz`` seconds in a thread of its own, on fixed deadlines.
+
+    The driver nodes run their bus cycle here, not on an executor timer: a timer shares the
+    executor's threads with every other callback of the process (in the one-process graph, the
+    gesture network's), and the bus then runs at whatever rate they leave it. Deadlines are
+    absolute (no drift); a cycle that overruns starts the next at once and the deadlines count
+    from there. ``cycle`` returning False ends the thread (a failed cycle).
+    """
+
+    def __init__(self, rate_hz, cycle, name='bus cycle', history=600):
+        """Describe the loop; nothing runs until start(). ``history``: cycles kept for timing()."""
+        if not rate_hz > 0:
+            raise GestureError(f'{name}: rate must be > 0 Hz, got {rate_hz!r}')
+        self.rate_hz = float(rate_hz)
+        self.name = name
+        self._cycle = cycle
+        self._stop = threading.Event()
+        self._thread = None
+        self.starts = collections.deque(maxlen=history)   # time.monotonic() of cycle starts
+        self.cycles = 0
+        self.overruns = 0
+
+    @property
+    def running(self):
+        """Whether the thread is running."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self):
+        """Start the thread (no-op while it runs)."""
+        if self.running:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s=2.0):
+        """Stop the thread; wait up to ``timeout_s`` for a cycle in progress (not from inside)."""
+        self._stop.set()
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout_s)
+
+    def _run(self):
+        period = 1.0 / self.rate_hz
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            start = time.monotonic()
+            self.starts.append(start)
+            self.cycles += 1
+            if self._cycle(start) is False:
+                break
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                self.overruns += 1
+                deadline = time.monotonic()
+
+    def timing(self):
+        """Recent cycle rate (Hz), period jitter p99 (ms) and overruns, for /diagnostics."""
+        starts = list(self.starts)
+        if len(starts) < 3:
+            return {'cycle_rate_hz': math.nan, 'cycle_jitter_ms_p99': math.nan,
+                    'overruns': self.overruns}
+        periods = np.diff(starts)
+        jitter = np.abs(periods - 1.0 / self.rate_hz)
+        return {'cycle_rate_hz': float(len(periods) / (starts[-1] - starts[0])),
+                'cycle_jitter_ms_p99': float(np.percentile(jitter, 99) * 1000.0),
+                'overruns': self.overruns}

@@ -164,9 +164,12 @@ def test_silence_and_tiny_inputs():
     silent = mfcc(np.zeros(SAMPLE_RATE))
     assert np.all(np.isfinite(silent))
     assert silent[5, 0] == pytest.approx(np.sqrt(40) * np.log(1e-10), rel=1e-5)
-    assert np.all(silent[:, 14:] == 0)
+    # Every frame of silence has the same static features, up to the rounding of the BLAS
+    # kernel (which differs between CPUs): the deltas, differences of them, vanish to that.
+    assert np.abs(silent[:, 14:]).max() <= 1e-9 * np.abs(silent[:, :14]).max()
     one = mfcc(np.array([0.3], np.float32))
-    assert one.shape == (1, 28) and np.all(np.isfinite(one)) and np.all(one[:, 14:] == 0)
+    assert one.shape == (1, 28) and np.all(np.isfinite(one))
+    assert np.abs(one[:, 14:]).max() <= 1e-9 * np.abs(one[:, :14]).max()
     assert mfcc(np.zeros(0)).shape == (0, 28)
 
 

@@ -17,8 +17,10 @@ The ``dynamixel_driver`` lifecycle node: joint_commands -> Dynamixel X-series se
 
 A thin shell around gesture_node.servo_drivers.DynamixelDriver. configure opens the bus (port,
 baud_rate, joint_map) and checks every servo; activate turns torque on and starts the bus
-cycle at the joint map's rate (goals from joint_commands through the driver's safety filter
-and watchdog, state to joint_states, health to /diagnostics); deactivate turns torque off;
+cycle at the joint map's rate in a thread of its own (servo_drivers.CycleThread: goals from
+joint_commands through the driver's safety filter and watchdog, state to joint_states, health
+to /diagnostics), so the bus keeps its rate whatever else the process runs; deactivate stops
+it and turns torque off;
 cleanup and shutdown close the port. Torque also goes off when the node is destroyed (Ctrl-C,
 SIGTERM) and when a callback fails. With autostart (default) the node configures and
 activates itself, so ``ros2 run`` and ``gesture run`` work without a lifecycle manager.
@@ -27,7 +29,6 @@ activates itself, so ``ros2 run`` and ``gesture run`` work without a lifecycle m
 import threading
 import time
 
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 
@@ -36,7 +37,7 @@ from gesture_node.joint_map import load_joint_map
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK
 from gesture_node.ros.shell import declare, Param, run_node
-from gesture_node.servo_drivers import DynamixelDriver
+from gesture_node.servo_drivers import CycleThread, DynamixelDriver
 
 RELIABLE_DEPTH = 10
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
@@ -74,10 +75,9 @@ class DynamixelDriverNode(LifecycleNode):
         super().__init__('dynamixel_driver', **kwargs)
         self.params = declare(self, PARAMS, self._apply)
         self.driver = None
-        self.fault = None          # why the loop stopped after a failed callback
-        self.timer = None
+        self.fault = None          # why the loop stopped after a failed cycle
+        self.loop = None           # the CycleThread while active
         self._lock = threading.RLock()
-        self._bus_group = MutuallyExclusiveCallbackGroup()
         self.states = self.create_publisher(JointState, 'joint_states', RELIABLE_DEPTH)
         self.create_subscription(JointState, 'joint_commands', self._on_commands,
                                  RELIABLE_DEPTH)
@@ -130,14 +130,14 @@ class DynamixelDriverNode(LifecycleNode):
                 self.get_logger().error(f'activate failed: {e}')
                 self.diagnostics.update(ERROR, f'activate failed: {e}', publish_now=True)
                 return FAILURE
-            self.timer = self.create_timer(1.0 / self.driver.rate_hz, self._cycle,
-                                           callback_group=self._bus_group)
+            self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'dynamixel bus')
+            self.loop.start()
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop the bus cycle, torque off."""
         with self._lock:
-            self._stop_timer()
+            self._stop_loop()
             self._torque_off()
         self.diagnostics.update(OK, 'inactive: torque off', publish_now=True)
         return super().on_deactivate(state)
@@ -165,10 +165,14 @@ class DynamixelDriverNode(LifecycleNode):
 
     # -- the bus -----------------------------------------------------------------------------
 
-    def _stop_timer(self):
-        if self.timer is not None:
-            self.destroy_timer(self.timer)
-            self.timer = None
+    @property
+    def cycling(self):
+        """Whether the bus cycle is running."""
+        return self.loop is not None and self.loop.running
+
+    def _stop_loop(self):
+        if self.loop is not None:
+            self.loop.stop()
 
     def _torque_off(self):
         try:
@@ -179,41 +183,45 @@ class DynamixelDriverNode(LifecycleNode):
 
     def _release(self):
         with self._lock:
-            self._stop_timer()
+            self._stop_loop()
             if self.driver is not None:
                 self.driver.close()
                 self.driver = None
 
     def _on_commands(self, msg):
-        with self._lock:
-            if self.driver is not None and self.timer is not None:
-                self.driver.command(msg.name, msg.position, time.monotonic())
+        driver = self.driver          # the follower has a lock of its own: no wait for the bus
+        if driver is not None and self.cycling:
+            driver.command(msg.name, msg.position, time.monotonic())
 
-    def _cycle(self):
-        with self._lock:
-            driver = self.driver
-            if driver is None or self.timer is None:
-                return
-            t = time.monotonic()
-            try:
-                state = driver.cycle(t)
-                level, message, values = driver.status(t)
-            except Exception as e:  # anything unexpected: the servos must not keep torque
+    def _cycle(self, t):
+        """One bus cycle, on the bus thread; False (the loop ends) after a failure."""
+        driver = self.driver
+        if driver is None:
+            return False
+        try:
+            state = driver.cycle(t)
+            level, message, values = driver.status(t)
+        except Exception as e:  # anything unexpected: the servos must not keep torque
+            self._fail(e)
+            return False
+        try:
+            if state is not None:
+                live = [name for name in driver.joint_names if not state.joints[name].stale]
+                self.states.publish(messages.joint_state(
+                    live, [state.joints[n].position for n in live],
+                    self.get_clock().now().nanoseconds * 1e-9,
+                    [state.joints[n].velocity for n in live]))
+            self.diagnostics.update(level, message, **values, **self.loop.timing())
+        except Exception as e:  # the context shut down (Ctrl-C) under the bus thread: stop
+            if self.context.ok():
                 self._fail(e)
-                return
-        if state is not None:
-            live = [name for name in driver.joint_names if not state.joints[name].stale]
-            self.states.publish(messages.joint_state(
-                live, [state.joints[n].position for n in live],
-                self.get_clock().now().nanoseconds * 1e-9,
-                [state.joints[n].velocity for n in live]))
-        self.diagnostics.update(level, message, **values)
+            return False
+        return True
 
     def _fail(self, error):
         self.fault = f'{type(error).__name__}: {error}'
         self.get_logger().error(f'bus cycle failed, torque off, loop stopped '
                                 f'(deactivate and activate to resume): {self.fault}')
-        self._stop_timer()
         self._torque_off()
         self.diagnostics.update(ERROR, f'stopped after an error: {self.fault}',
                                 publish_now=True)
@@ -221,7 +229,7 @@ class DynamixelDriverNode(LifecycleNode):
 
 def main(args=None):
     """Run the dynamixel_driver node."""
-    return run_node(DynamixelDriverNode, 'dynamixel_driver', args, multithreaded=True)
+    return run_node(DynamixelDriverNode, 'dynamixel_driver', args)
 
 
 if __name__ == '__main__':

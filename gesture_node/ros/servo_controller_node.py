@@ -17,7 +17,8 @@ The ``servo_controller`` node: joint_commands -> hobby servos on a Pololu Maestr
 
 A thin shell around gesture_node.servo_drivers.MaestroDriver, the same shape as the
 dynamixel_driver but a plain node: it opens the Maestro at start (serial Command Port, or the
-native USB interface with ``usb: true``), then at the joint map's rate sends the goals
+native USB interface with ``usb: true``), then at the joint map's rate, in a thread of its own
+(servo_drivers.CycleThread), sends the goals
 (through the driver's safety filter and watchdog) as the joint map's pulse widths, reads them
 back for joint_states, reconnects a lost device and relaxes every servo when it stops.
 ``usb_emulator`` names the socket of a ``gesture emulate maestro --usb`` process to use
@@ -28,7 +29,6 @@ import math
 import threading
 import time
 
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -36,7 +36,7 @@ from gesture_node.joint_map import load_joint_map
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR
 from gesture_node.ros.shell import declare, Param, run_node
-from gesture_node.servo_drivers import MaestroDriver
+from gesture_node.servo_drivers import CycleThread, MaestroDriver
 
 RELIABLE_DEPTH = 10
 
@@ -72,7 +72,7 @@ class ServoControllerNode(Node):
         """Open the Maestro and start the command loop; ``usb_backend``: a pyusb backend."""
         super().__init__('servo_controller', **kwargs)
         self._lock = threading.Lock()
-        self.driver = self.timer = None
+        self.driver = self.loop = None
         p = declare(self, PARAMS, self._apply)
         if usb_backend is None and p['usb_emulator']:
             from gesture_node.emulate import RemoteUsbBackend
@@ -87,8 +87,8 @@ class ServoControllerNode(Node):
                                  RELIABLE_DEPTH)
         self.diagnostics = DiagnosticsPublisher(self, 'maestro',
                                                 hardware_id=self.driver.maestro.describe())
-        self.timer = self.create_timer(1.0 / self.driver.rate_hz, self._cycle,
-                                       callback_group=MutuallyExclusiveCallbackGroup())
+        self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'maestro')
+        self.loop.start()
         self.get_logger().info(f'{len(self.driver.joint_names)} servos on '
                                f'{self.driver.maestro.describe()}')
 
@@ -101,41 +101,46 @@ class ServoControllerNode(Node):
             elif name == 'reconnect_interval_s':
                 self.driver.reconnect_interval_s = float(value)
 
-    def _on_commands(self, msg):
-        with self._lock:
-            self.driver.command(msg.name, msg.position, time.monotonic())
+    @property
+    def cycling(self):
+        """Whether the command loop is running."""
+        return self.loop is not None and self.loop.running
 
-    def _cycle(self):
-        with self._lock:
-            if self.timer is None:
-                return
-            t = time.monotonic()
-            try:
-                positions = self.driver.cycle(t)
-                level, message, values = self.driver.status(t)
-            except Exception as e:  # anything unexpected: relax rather than hold a pose
+    def _on_commands(self, msg):
+        self.driver.command(msg.name, msg.position, time.monotonic())   # the follower locks
+
+    def _cycle(self, t):
+        """One command cycle, on the loop thread; False (the loop ends) after a failure."""
+        try:
+            positions = self.driver.cycle(t)
+            level, message, values = self.driver.status(t)
+        except Exception as e:  # anything unexpected: relax rather than hold a pose
+            self._fail(e)
+            return False
+        try:
+            if positions is not None:
+                live = [n for n in self.driver.joint_names if math.isfinite(positions[n])]
+                self.states.publish(messages.joint_state(
+                    live, [positions[n] for n in live],
+                    self.get_clock().now().nanoseconds * 1e-9))
+            self.diagnostics.update(level, message, **values, **self.loop.timing())
+        except Exception as e:  # the context shut down (Ctrl-C) under the loop thread: stop
+            if self.context.ok():
                 self._fail(e)
-                return
-        if positions is not None:
-            live = [n for n in self.driver.joint_names if math.isfinite(positions[n])]
-            self.states.publish(messages.joint_state(
-                live, [positions[n] for n in live], self.get_clock().now().nanoseconds * 1e-9))
-        self.diagnostics.update(level, message, **values)
+            return False
+        return True
 
     def _fail(self, error):
         fault = f'{type(error).__name__}: {error}'
         self.get_logger().error(f'command loop failed, servos relaxed, loop stopped: {fault}')
-        self.destroy_timer(self.timer)
-        self.timer = None
         self.driver.close()
         self.diagnostics.update(ERROR, f'stopped after an error: {fault}', publish_now=True)
 
     def destroy_node(self):
         """Relax the servos and close the Maestro before the node goes."""
         with self._lock:
-            if self.timer is not None:
-                self.destroy_timer(self.timer)
-                self.timer = None
+            if self.loop is not None:
+                self.loop.stop()
             if self.driver is not None:
                 self.driver.close()
         super().destroy_node()
@@ -143,7 +148,7 @@ class ServoControllerNode(Node):
 
 def main(args=None):
     """Run the servo_controller node."""
-    return run_node(ServoControllerNode, 'servo_controller', args, multithreaded=True)
+    return run_node(ServoControllerNode, 'servo_controller', args)
 
 
 if __name__ == '__main__':
