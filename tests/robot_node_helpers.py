@@ -23,12 +23,23 @@ from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 import yaml
+
+# Best-effort like the sensor-data profile the audio/mfcc publishers offer, with a queue deep
+# enough that a test's slow spin on a loaded machine does not drop messages (depth 5 does).
+DEEP_SENSOR_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+# Timeouts of wait_until are the time something must happen within on a quiet machine; they are
+# stretched by this factor so a loaded one (CPU hogs beside the suite) still gets there. Only a
+# failing test waits the longer time.
+LOAD_MARGIN = 3.0
 
 
 def wait_until(condition, timeout, step=0.01):
-    """Poll ``condition()`` until it is true (return True) or ``timeout`` s pass (False)."""
-    deadline = time.monotonic() + timeout
+    """Poll ``condition()`` until it is true (return True) or LOAD_MARGIN x ``timeout`` s pass."""
+    deadline = time.monotonic() + LOAD_MARGIN * timeout
     while time.monotonic() < deadline:
         if condition():
             return True

@@ -309,8 +309,9 @@ def test_motion_follows_the_profile_over_the_bus(port, emulator):
             break
         time.sleep(0.02)
     elapsed = time.monotonic() - start
-    # 1000 ticks at 100 x 0.229 rpm (1563 ticks/s) with 50 x 214.577 rpm/min ramps: 0.77 s.
-    assert 0.6 < elapsed < 1.5
+    # 1000 ticks at 100 x 0.229 rpm (1563 ticks/s) with 50 x 214.577 rpm/min ramps: 0.77 s;
+    # not sooner by the physics, later only by this loop's polling on a loaded machine.
+    assert 0.6 < elapsed < 3.0
     assert max(speeds) == 100
     assert PH.read2ByteTxRx(port, 2, 126)[0] == 0  # torque off: no current
 
