@@ -47,7 +47,6 @@ TARGETS = {
     'onnxruntime_over_torch': ('>=', 2.0),
     'stream_hop_ms_p99': ('<=', 10.0),
     'peak_rss_mb': ('<=', 300.0),
-    'dxl_loop_jitter_ms_p99': ('<=', 2.0),
     'safety_limit_violations': ('<=', 0),
     'torque_off_ms_after_sigterm': ('<=', 100.0),
 }
@@ -172,9 +171,10 @@ def inference_peak_rss_mb(model_path, seconds):
 
 
 def all_targets():
-    """Return the targets of this module and of the ROS graph and node benchmarks."""
-    from gesture_node import graph_bench, node_bench
-    return {**TARGETS, **graph_bench.TARGETS, **node_bench.TARGETS}
+    """Return the targets of this module and of the ROS graph, node and robot graph benchmarks."""
+    from gesture_node import graph_bench, node_bench, robot_graph_bench
+    return {**TARGETS, **graph_bench.TARGETS, **node_bench.TARGETS,
+            **robot_graph_bench.TARGETS}
 
 
 def node_bench_keys(full, model_path):
@@ -201,11 +201,12 @@ def verdicts(result):
 
 def run(model_path=None, seconds=60.0, full=False):
     """Run every benchmark; return the result dict (``full``: the 10-minute robot fuzz)."""
-    from gesture_node import graph_bench, robot_bench
-    # All three start processes of their own: before pinning (which they would inherit) and
+    from gesture_node import graph_bench, robot_bench, robot_graph_bench
+    # All four start processes of their own: before pinning (which they would inherit) and
     # before torch is imported; the ROS graphs first, on a quiet machine.
     others = graph_bench.run_graph_bench(quick=not full, model=model_path)
     others.update(node_bench_keys(full, model_path))
+    others.update(robot_graph_bench.run_robot_graph_bench(quick=not full, model=model_path))
     others.update(robot_bench.run_robot_bench(quick=not full))
     try:
         from gesture_node import export as export_mod
@@ -260,7 +261,8 @@ def add_arguments(parser):
     parser.add_argument('--full', action='store_true',
                         help='full length: 10 minutes each of fuzzed robot input, of ROS graph '
                              'streaming (one process) and of the live nodes in their own '
-                             'processes, 10 s bus loop (default: about 1.5 minutes in all)')
+                             'processes, 2 minutes per robot graph (default: about 3 minutes '
+                             'in all)')
 
 
 def main(args):

@@ -13,13 +13,11 @@
 # limitations under the License.
 
 """
-``gesture bench``, robot side: bus timing, motion safety under fuzzed input, torque-off latency.
+``gesture bench``, robot side: motion safety under fuzzed input, torque-off latency.
 
-Everything runs against the package's emulators, no hardware:
+Everything runs against the package's emulators, no hardware. The bus timing of the drivers,
+as their nodes run them in the real graphs, is gesture_node.robot_graph_bench's.
 
-- ``dxl_loop_*``: DynamixelBus.run_loop at 100 Hz on 13 XM430-W350 at 1 Mbaud, the emulator in
-  a child process (dynamixel.benchmark); again under SCHED_FIFO where the system permits it
-  (keys ending in ``_rt``; ``dxl_realtime`` says which it was, or why it was refused).
 - ``safety_*``: the bundled social robot's retarget path (RetargetStream: Retargeter, jitter
   buffer, watchdog, SafetyFilter) and the Dynamixel driver's CommandFollower, fed fuzzed input
   (random and teleporting keypoints, NaN/inf, coincident points, face weights out of range,
@@ -43,7 +41,6 @@ import time
 
 import numpy as np
 
-from gesture_node import dynamixel
 from gesture_node import frames
 from gesture_node import rosenv
 from gesture_node import skeleton
@@ -53,9 +50,6 @@ from gesture_node.joint_map import load_joint_map
 from gesture_node.retarget_stream import RetargetStream
 from gesture_node.servo_drivers import CommandFollower, joint_limits
 
-DXL_BUS = {'rate_hz': 100.0, 'ids': '1-13', 'model': 'XM430-W350', 'baud_rate': 1_000_000}
-DXL_SECONDS = {True: 2.0, False: 10.0}         # per variant, quick / full
-RT_PRIORITY = 50
 FUZZ_SECONDS = {True: 60.0, False: 600.0}
 ROBOT = 'social_robot'
 TORQUE_OFF_RUNS = 3
@@ -63,9 +57,8 @@ TOLERANCE = 1e-9                               # relative, for float rounding of
 
 
 def run_robot_bench(quick=True):
-    """Run the three robot-side benchmarks; return one flat dict of results."""
-    result = bench_dxl_loop(DXL_SECONDS[quick])
-    result.update(bench_safety(FUZZ_SECONDS[quick]))
+    """Run the safety fuzz and the torque-off benchmark; return one flat dict of results."""
+    result = bench_safety(FUZZ_SECONDS[quick])
     result.update(bench_torque_off(TORQUE_OFF_RUNS))
     return result
 
@@ -73,34 +66,6 @@ def run_robot_bench(quick=True):
 def add_to(result, quick):
     """Add the robot-side results to a ``gesture bench`` result dict; return it."""
     result.update(run_robot_bench(quick))
-    return result
-
-
-# -- Dynamixel bus loop ----------------------------------------------------------------------
-
-def _loop_keys(summary, suffix=''):
-    return {f'dxl_loop_rate_hz{suffix}': summary['rate_hz'],
-            f'dxl_loop_period_ms_p50{suffix}': summary['period_p50_ms'],
-            f'dxl_loop_jitter_ms_p99{suffix}': summary['jitter_p99_ms'],
-            f'dxl_loop_busy_ms_p50{suffix}': summary['busy_p50_ms']}
-
-
-def bench_dxl_loop(duration_s):
-    """Bus loop timing, plain and (where permitted) under SCHED_FIFO RT_PRIORITY."""
-    result = {'dxl_servos': DXL_BUS['ids'], 'dxl_model': DXL_BUS['model'],
-              'dxl_baud_rate': DXL_BUS['baud_rate']}
-    result.update(_loop_keys(dynamixel.benchmark(duration_s=duration_s, **DXL_BUS)))
-    with dynamixel.realtime(RT_PRIORITY) as refused:
-        pass
-    if refused:
-        result['dxl_realtime'] = refused
-        return result
-    summary = dynamixel.benchmark(duration_s=duration_s, realtime_priority=RT_PRIORITY,
-                                  **DXL_BUS)
-    result['dxl_realtime'] = f'SCHED_FIFO {RT_PRIORITY}' if summary['realtime'] else \
-        'refused during the run'
-    if summary['realtime']:
-        result.update(_loop_keys(summary, '_rt'))
     return result
 
 

@@ -24,22 +24,17 @@ from gesture_node import robot_bench
 from gesture_node import safety
 from gesture_node.safety import JointLimits
 
-LOOP_KEYS = ('dxl_loop_rate_hz', 'dxl_loop_period_ms_p50', 'dxl_loop_jitter_ms_p99')
-
 
 @pytest.fixture(scope='module')
 def quick():
-    """One quick run of every robot-side benchmark (about 15 s), shared by the tests."""
+    """One quick run of the safety fuzz and the torque-off benchmark, shared by the tests."""
     return robot_bench.run_robot_bench(quick=True)
 
 
 def test_quick_run_has_the_keys_and_no_violations(quick):
-    """Bus timing at 100 Hz, a minute of fuzzing without violations, torque off in 100 ms."""
+    """A minute of fuzzing without violations, torque off in 100 ms; no bus-loop keys left."""
     assert json.loads(json.dumps(quick)) == quick        # plain JSON values
-    for key in LOOP_KEYS:
-        assert math.isfinite(quick[key]), key
-    assert 80.0 <= quick['dxl_loop_rate_hz'] <= 100.5
-    assert quick['dxl_loop_period_ms_p50'] == pytest.approx(10.0, abs=1.5)
+    assert not [key for key in quick if key.startswith('dxl_')]   # robot_graph_bench's now
     assert quick['safety_fuzz_seconds'] == 60.0
     assert quick['safety_limit_violations'] == 0, quick['safety_violations_by_kind']
     assert quick['safety_commands_checked'] >= 2 * 60 * 60 * 0.9   # two paths at ~60 Hz
@@ -50,15 +45,6 @@ def test_quick_run_has_the_keys_and_no_violations(quick):
     assert quick['safety_stale_frames_dropped'] > 0
     assert quick['torque_off_servos'] == 20 and len(quick['torque_off_ms_runs']) == 3
     assert 0.0 < quick['torque_off_ms_after_sigterm'] < 100.0
-
-
-def test_realtime_variant(quick):
-    """Under SCHED_FIFO the same keys with _rt; skipped where the system refuses it."""
-    if not quick['dxl_realtime'].startswith('SCHED_FIFO'):
-        pytest.skip(f'realtime priority not permitted: {quick["dxl_realtime"]}')
-    for key in LOOP_KEYS:
-        assert math.isfinite(quick[key + '_rt']), key
-    assert quick['dxl_loop_period_ms_p50_rt'] == pytest.approx(10.0, abs=1.0)
 
 
 def test_add_to_merges_into_a_bench_result(monkeypatch):

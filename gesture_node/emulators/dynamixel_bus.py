@@ -37,6 +37,10 @@ the current. Hardware errors set the alert bit of every status packet and, when 
 the Shutdown mask, drop the torque until REBOOT, as on the real servo. Bus Watchdog and the
 secondary ID work as documented.
 
+Recording: ``goal_writes`` holds one entry per instruction that set Goal Position (116), as
+(arrival time on time.monotonic(), IDs of the servos that took it), so a benchmark can time the
+bus cycles of a driver from the servos' side (``goal_write_record()`` copies it).
+
 Not emulated: indirect addresses (168+) and the XM540's External Port Data (152+): they answer
 Access Error; the XL330's RC protocols (Protocol Type 20..22 falls back to Protocol 2.0, as
 the servo does when it finds no RC signal at boot); the PID gains (stored, but the
@@ -44,6 +48,7 @@ shaft tracks its profile exactly), any load on the shaft (current and PWM modes 
 """
 
 import argparse
+import collections
 from dataclasses import dataclass
 import fcntl
 import math
@@ -71,6 +76,8 @@ TICKS_PER_REV = 4096
 VELOCITY_UNIT_TICKS = 0.229 * TICKS_PER_REV / 60.0       # 0.229 rev/min in ticks/s
 ACCELERATION_UNIT_TICKS = 214.577 * TICKS_PER_REV / 3600.0  # 214.577 rev/min^2 in ticks/s^2
 BOOT_S = 0.3  # silence after REBOOT / FACTORY RESET (assumed; the e-manual gives no figure)
+GOAL_POSITION = 116  # the address whose writes goal_writes records
+GOAL_RECORD = 200_000  # entries goal_writes keeps (55 min of one SYNC WRITE at 60 Hz)
 
 # Hardware Error Status (70) bits.
 ERROR_INPUT_VOLTAGE = 0x01
@@ -633,13 +640,15 @@ class DynamixelBusEmulator:
     """
 
     def __init__(self, ids=None, model='XM430-W350', baud_rate=1_000_000, link=None,
-                 physics_hz=250.0, voltage_v=None, ambient_c=25.0, position=2048):
+                 physics_hz=250.0, voltage_v=None, ambient_c=25.0, position=2048,
+                 goal_record=GOAL_RECORD):
         """
         Set up servos at `baud_rate` and raw `position` ticks: `ids` (default 1..13) of `model`.
 
         `model` may instead give each ID its model, as {id: model} or (id, model) pairs
         (``servos_of_joint_map`` makes them from a joint map); `ids` may then be left out.
-        `voltage_v` None powers each servo with its model's usual supply.
+        `voltage_v` None powers each servo with its model's usual supply. `goal_record`: how
+        many goal writes ``goal_writes`` keeps (the oldest go first).
         """
         servos = bus_servos(ids, model)
         if baud_rate not in BAUD_INDEX:
@@ -655,6 +664,7 @@ class DynamixelBusEmulator:
         self.physics_hz = physics_hz
         self.lock = threading.Lock()
         self.instructions = 0
+        self.goal_writes = collections.deque(maxlen=goal_record)  # (monotonic time, IDs)
         self._reader = p2.PacketReader()
         self._bus_free_at = 0.0
         self._pty = None
@@ -705,6 +715,16 @@ class DynamixelBusEmulator:
         """Read control-table item `name` of servo `servo_id` (thread-safe)."""
         with self.lock:
             return self.servo(servo_id).get(name)
+
+    def goal_write_record(self):
+        """Return a copy of ``goal_writes``: [(monotonic arrival time, IDs)], oldest first."""
+        with self.lock:
+            return list(self.goal_writes)
+
+    def _note_goals(self, now, address, length, ids):
+        """Record the servos `ids` that took a write of `length` bytes at `address` at `now`."""
+        if ids and address <= GOAL_POSITION < address + length:
+            self.goal_writes.append((now, tuple(ids)))
 
     # -- fault injection -------------------------------------------------------------------
 
@@ -879,7 +899,11 @@ class DynamixelBusEmulator:
     def _write(self, servo, params, now, broadcast):
         if len(params) < 3:
             return p2.ERR_DATA_LENGTH, b''
-        return servo.write(p2.u16(params), bytes(params[2:]), now), b''
+        address = p2.u16(params)
+        error = servo.write(address, bytes(params[2:]), now)
+        if not error:
+            self._note_goals(now, address, len(params) - 2, [servo.servo_id])
+        return error, b''
 
     def _reg_write(self, servo, params, now, broadcast):
         if len(params) < 3:
@@ -896,7 +920,10 @@ class DynamixelBusEmulator:
         address, data = servo.registered
         servo.registered = None
         servo.store('registered_instruction', 0)
-        return servo.write(address, data, now), b''
+        error = servo.write(address, data, now)
+        if not error:
+            self._note_goals(now, address, len(data), [servo.servo_id])
+        return error, b''
 
     def _factory_reset(self, servo, params, now, broadcast):
         if len(params) != 1 or params[0] not in (0x01, 0x02, 0xFF):
@@ -964,20 +991,27 @@ class DynamixelBusEmulator:
         if len(params) < 4:
             return []
         address, length = p2.u16(params), p2.u16(params, 2)
+        took = []
         for i in range(4, len(params) - length, length + 1):
             for servo in hearing:
-                if servo.servo_id == params[i]:
-                    servo.write(address, bytes(params[i + 1:i + 1 + length]), now)
+                if servo.servo_id == params[i] and \
+                        not servo.write(address, bytes(params[i + 1:i + 1 + length]), now):
+                    took.append(servo.servo_id)
+        self._note_goals(now, address, length, took)
         return []
 
     def _bulk_write(self, packet, hearing, now):
         params, i = packet.params, 0
+        took = []
         while i + 5 <= len(params):
             servo_id, address, length = params[i], p2.u16(params, i + 1), p2.u16(params, i + 3)
             for servo in hearing:
-                if servo.servo_id == servo_id:
-                    servo.write(address, bytes(params[i + 5:i + 5 + length]), now)
+                if servo.servo_id == servo_id and \
+                        not servo.write(address, bytes(params[i + 5:i + 5 + length]), now) \
+                        and address <= GOAL_POSITION < address + length:
+                    took.append(servo_id)
             i += 5 + length
+        self._note_goals(now, GOAL_POSITION, 1, took)
         return []
 
 

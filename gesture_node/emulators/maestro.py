@@ -18,6 +18,8 @@ An emulated Pololu Maestro: its firmware, its serial Command Port, its native US
 * EmulatedMaestro is the device: per-channel target, speed and acceleration limits, a position
   that moves toward the target every 20 ms servo period in real time, the error register, and
   "on startup or error" home settings (an error sends every channel home; default: off).
+  ``target_writes`` records every Set Target / Set Multiple Targets command (serial or USB)
+  as (time on its clock, channels), so a benchmark can time a driver's command cycles.
 * MaestroPty serves its Command Port on a pseudo-terminal (what /dev/ttyACM0 is for a real one):
   compact and Pololu protocols, optional CRC-7, faults: disconnect() and no_reply.
 * MaestroUsbBackend is a pyusb backend: the real usb.core.find(idVendor=0x1ffb, backend=...)
@@ -33,6 +35,7 @@ Run ``python -m gesture_node.emulators.maestro`` to serve one on a pty until Ctr
 
 import argparse
 import array
+import collections
 import errno
 import math
 import os
@@ -51,6 +54,7 @@ VENDOR_ID = 0x1FFB
 PRODUCT_IDS = {6: 0x0089, 12: 0x008A, 18: 0x008B, 24: 0x008C}
 SERVO_PERIOD_S = 0.020           # one position update per 20 ms servo period
 FIRMWARE_BCD = 0x0104
+TARGET_RECORD = 1_000_000        # entries target_writes keeps (48 min of 7 channels at 50 Hz)
 
 # Error register bits (guide 4.e).
 SERIAL_SIGNAL, SERIAL_OVERRUN, SERIAL_BUFFER_FULL, SERIAL_CRC, SERIAL_PROTOCOL = range(5)
@@ -76,8 +80,9 @@ class EmulatedMaestro:
     """
 
     def __init__(self, channels=6, serial_number='00012345', device_number=12, crc=False,
-                 min_us=992.0, max_us=2000.0, home_us=0.0, clock=time.monotonic):
-        """Power up a Micro (6) or Mini (12, 18, 24) Maestro."""
+                 min_us=992.0, max_us=2000.0, home_us=0.0, clock=time.monotonic,
+                 target_record=TARGET_RECORD):
+        """Power up a Micro (6) or Mini (12, 18, 24) Maestro; keep ``target_record`` writes."""
         if channels not in PRODUCT_IDS:
             raise ValueError(f'a Maestro has 6, 12, 18 or 24 channels, not {channels}')
         self.count = channels
@@ -96,6 +101,7 @@ class EmulatedMaestro:
         self.acceleration = [0] * channels
         self.pwm = (0, 0)
         self.errors = 0
+        self.target_writes = collections.deque(maxlen=target_record)   # (time, channels)
         self._clock = clock
         self._tick_at = clock()
         self._lock = threading.RLock()
@@ -119,6 +125,18 @@ class EmulatedMaestro:
             unlimited = self.speed[ch] == 0 and self.acceleration[ch] == 0
             if self.position[ch] == 0 or unlimited:   # no idea where an unpowered servo is
                 self.position[ch], self.velocity[ch] = float(self.target[ch]), 0.0
+
+    def command_targets(self, first, targets):
+        """Set Target / Set Multiple Targets as a command: set them, record it."""
+        with self._lock:
+            for i, target in enumerate(targets):
+                self.set_target(first + i, target)
+            self.target_writes.append((self._clock(), tuple(range(first, first + len(targets)))))
+
+    def target_write_record(self):
+        """Return a copy of ``target_writes``: [(time, channels)], oldest first."""
+        with self._lock:
+            return list(self.target_writes)
 
     def set_speed(self, ch, speed):
         """Set Speed in 0.25 us / 10 ms (0 = unlimited)."""
@@ -233,10 +251,11 @@ class EmulatedMaestro:
         if command in (0x84, 0x87, 0x89, 0x90) and data[0] >= self.count:
             self.flag_error(SERIAL_PROTOCOL)
             return b''
-        if command in (0x84, 0x87, 0x89):
+        if command == 0x84:
+            self.command_targets(data[0], [data[1] | data[2] << 7])
+        elif command in (0x87, 0x89):
             value = data[1] | data[2] << 7
-            {0x84: self.set_target, 0x87: self.set_speed,
-             0x89: self.set_acceleration}[command](data[0], value)
+            {0x87: self.set_speed, 0x89: self.set_acceleration}[command](data[0], value)
         elif command == 0x90:
             position = self.get_position(data[0])
             return bytes([position & 0xFF, position >> 8 & 0xFF])
@@ -254,8 +273,8 @@ class EmulatedMaestro:
             if count == 0 or first + count > self.count:
                 self.flag_error(SERIAL_PROTOCOL)
                 return b''
-            for i in range(count):
-                self.set_target(first + i, data[2 + 2 * i] | data[3 + 2 * i] << 7)
+            self.command_targets(first, [data[2 + 2 * i] | data[3 + 2 * i] << 7
+                                         for i in range(count)])
         elif command == 0xAE:
             return b'\x01'                               # Get Script Status: stopped
         return b''                                       # 0xA4 Stop Script: none runs
@@ -524,7 +543,7 @@ class MaestroUsbBackend(usb.backend.IBackend):
         elif request not in (0x84, 0x85) or channel >= maestro.count:
             raise _usb_error(-9, 'Pipe error', errno.EPIPE)
         elif request == 0x85:                                  # REQUEST_SET_TARGET
-            maestro.set_target(channel, value)
+            maestro.command_targets(channel, [value])
         elif index & 0x80:                                     # REQUEST_SET_SERVO_VARIABLE
             maestro.set_acceleration(channel, value)
         else:
