@@ -46,7 +46,7 @@ def speech_mfcc():
         path = shared_file('speech/lj/LJ001-0009.wav')
         samples, _ = audio.load_audio(path, target_rate=features.SAMPLE_RATE)
     except pytest.skip.Exception:
-        t = np.arange(int(features.SAMPLE_RATE * 4.0)) / features.SAMPLE_RATE
+        t = np.arange(int(features.SAMPLE_RATE * 12.0)) / features.SAMPLE_RATE   # >= 150 frames
         envelope = (np.sin(2 * np.pi * 1.3 * t) > -0.2).astype(float)
         samples = (0.3 * np.sin(2 * np.pi * 180 * t * (1 + 0.1 * np.sin(5 * t))) * envelope)
         samples = audio.normalize_loudness(samples.astype(np.float32), features.SAMPLE_RATE)
