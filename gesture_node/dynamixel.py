@@ -66,6 +66,7 @@ VELOCITY_UNIT_RAD_S = 0.229 * 2 * math.pi / 60  # 0.229 rev/min
 ACCELERATION_UNIT_RAD_S2 = 214.577 * 2 * math.pi / 3600  # 214.577 rev/min^2
 POSITION_MODES = {3: 'position', 4: 'extended position', 5: 'current-based position'}
 ALERT_BIT = 0x80
+PING_TRIES = 3  # at connect and reconnect: one missed reply (noise, a late answer) is no absence
 HARDWARE_ERRORS = {0x01: 'input voltage', 0x04: 'overheating', 0x08: 'motor encoder',
                    0x10: 'electrical shock', 0x20: 'overload'}
 
@@ -400,11 +401,15 @@ class DynamixelBus:
             raise
 
     def _ping_all(self):
+        """Ping every servo, each up to PING_TRIES times; return {id: model number}."""
         models = {}
         for j in self.joints:
-            number, result, _ = self._io(self.ph.ping, j.servo_id)
-            if result == COMM_SUCCESS:
-                models[j.servo_id] = number
+            for _ in range(PING_TRIES):
+                number, result, _ = self._io(self.ph.ping, j.servo_id)
+                if result == COMM_SUCCESS:
+                    models[j.servo_id] = number
+                    break
+                self._drain()        # a late reply must not be taken for the next one's
         return models
 
     def _check_servo(self, joint, number):
