@@ -55,9 +55,10 @@ write; a Dynamixel cycle's SYNC READ alone takes longer than that). The emulator
 thread holds the child's interpreter lock for about 0.4 ms per 4 ms tick (20 servos), which
 bounds how late it can note an arrival.
 Stamps and probe times are wall clock (time.time()); the emulator's times are moved onto it
-with one offset measured at the start of the window. Quick: 10 s measured per graph after the
-first joint_states + WARMUP_S (about 2 minutes in all); full: 2 minutes per graph. Run it before
-pinning the process to one core (the graphs inherit the affinity).
+with one offset measured at the start of the window. Quick: 10 s measured per graph, WARMUP_S
+after the driver's first joint_states and the first joint_commands that moved the robot
+(about 1.5 minutes in all); full: 2 minutes per graph. Run it before pinning the process to
+one core (the graphs inherit the affinity).
 """
 
 import argparse
@@ -358,8 +359,11 @@ class EmulatorChild:
         return line
 
     def _ask(self, command):
-        self.process.stdin.write(command + '\n')
-        self.process.stdin.flush()
+        try:
+            self.process.stdin.write(command + '\n')
+            self.process.stdin.flush()
+        except OSError as e:       # it died: the pipe is broken
+            raise GestureError(f'the emulator process is gone ({e})') from None
         return self._answer(f'the emulator did not answer {command!r}')
 
     def kill(self, servo_id):
@@ -440,6 +444,12 @@ class CommandProbe:
         with self._lock:
             return len(self.commands), len(self.states)
 
+    def moving(self):
+        """Whether the latest joint_commands differ from the first (the robot was moved)."""
+        with self._lock:
+            return len(self.commands) > 1 and \
+                list(self.commands[-1][2]) != list(self.commands[0][2])
+
     def record(self):
         """Return (receipts, stamps, positions (n x joints), joint_states receipts) arrays."""
         with self._lock:
@@ -517,6 +527,20 @@ def _alive(procs):
     return all(p.poll() is None for p in procs.values())
 
 
+def _stop_all(procs):
+    """Ctrl-C (SIGINT) every process at once, as a user stops a launch; kill the stragglers."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    for proc in procs.values():
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def measure_graph(name, seconds, speech, model, folder):
     """Run graph ``name`` (GRAPHS) once; return its keys, prefixed (GestureError if it fails)."""
     robot_key, style, killed = GRAPHS[name]
@@ -542,12 +566,14 @@ def measure_graph(name, seconds, speech, model, folder):
                 procs[node] = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
                                                stdout=log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + START_TIMEOUT_S
-        while min(probe.seen()) == 0 and _alive(procs) and time.monotonic() < deadline:
+        while not (min(probe.seen()) and probe.moving()) and _alive(procs) and \
+                time.monotonic() < deadline:
             time.sleep(0.05)
-        if min(probe.seen()) == 0:
+        if not (min(probe.seen()) and probe.moving()):
             commands_seen, states_seen = probe.seen()
-            raise GestureError(f'{name}: {commands_seen} joint_commands and {states_seen} '
-                               f'joint_states within {START_TIMEOUT_S:g} s '
+            raise GestureError(f'{name}: {commands_seen} joint_commands ('
+                               f'{"moving" if probe.moving() else "no motion"}) and '
+                               f'{states_seen} joint_states within {START_TIMEOUT_S:g} s '
                                f'({_last_words(procs, logs)})')
         time.sleep(WARMUP_S)
         kill_at = None
@@ -565,8 +591,7 @@ def measure_graph(name, seconds, speech, model, folder):
         cpu1 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in watched.items()}
         end = time.time()
     finally:
-        for proc in (procs or {}).values():
-            graph_bench._stop(proc, signal.SIGINT, STOP_TIMEOUT_S)
+        _stop_all(procs or {})
         try:
             writes = emulator.goal_writes() if procs else None
         finally:
