@@ -139,6 +139,11 @@ def test_targets_follow_the_joint_maps():
     merged = bench.all_targets()
     assert set(targets) <= set(merged)
     assert not [key for key in merged if key.startswith('dxl_loop')]
+    verdicts = bench.verdicts({'dxl_run_bus_rate_hz': 57.0, 'maestro_run_bus_rate_hz': 47.4,
+                               'dxl_nodes_bus_jitter_ms_p99': 2.5})
+    assert verdicts['dxl_run_bus_rate_hz'] is True and verdicts['maestro_run_bus_rate_hz'] is False
+    assert verdicts['dxl_nodes_bus_jitter_ms_p99'] is False
+    assert verdicts['dxl_nodes_bus_rate_hz'] is None
 
 
 def test_failed_graph_keys_are_none_with_the_reason():
@@ -206,7 +211,8 @@ def test_short_run_gives_finite_figures_for_every_graph(result):
         for key in rgb.KEYS:
             value = result[f'{graph}_{key}']
             assert isinstance(value, (int, float)) and math.isfinite(value), (graph, key)
-            if key != 'bus_jitter_ms_p99':
+            # a starved graph may hold the robot still through the window (motion 0)
+            if key not in ('bus_jitter_ms_p99', 'motion_range_rad'):
                 assert value > 0, (graph, key, value)
         assert result[f'{graph}_servos_written'] == result[f'{graph}_servos_expected']
         for process in rgb.processes(graph):
