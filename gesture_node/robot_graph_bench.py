@@ -41,24 +41,24 @@ and ``_max``, ``goal_writes_per_servo_hz`` (median over the servos) and ``_min``
 ``servos_expected`` and ``servos_written`` (those with a goal write in the window),
 ``command_to_write_ms_p50`` / ``_p95`` (from a joint_commands message's stamp to the first goal
 write after the probe received it), ``motion_range_rad`` (the largest range one joint was
-commanded over in the window: 0 when the robot was held still), ``configured_rate_hz`` (the
-joint map's rate_hz), ``seconds`` (the window), ``cpu_percent_<process>`` (utime + stime per
-wall second of each graph process and of the emulator, % of one core) and ``reason`` (None, or
-why the graph did not run; its other keys are then None). The killed graph adds ``killed_servo_id``,
+commanded over in the window: 0 when the robot was held still), ``configured_rate_hz`` (the joint
+map's rate_hz), ``seconds`` (the window), ``cpu_percent_<process>`` (utime + stime per wall second
+of each graph process and of the emulator, % of one core) and ``reason`` (None, or why the graph
+did not run; its other keys are then None). The killed graph adds ``killed_servo_id``,
 ``killed_servo_writes`` (the goal writes it took in the window: 0, it hears nothing) and
 ``kill_gap_ms_max`` (the longest pause of the bus from the kill to the window's end).
 
-The bus figures come from the emulator: it records the arrival time (time.monotonic(), one
-clock for every process) of every instruction that sets Goal Position (SYNC WRITE of address
-116; Maestro: Set Target), and the IDs that took it. A bus cycle starts at a goal write more
-than CYCLE_GAP_S after the one before (the Maestro gets one Set Target per channel, all in one
-write; a Dynamixel cycle's SYNC READ alone takes longer than that). The emulator's physics
-thread holds the child's interpreter lock for about 0.4 ms per 4 ms tick (20 servos), which
-bounds how late it can note an arrival. Stamps and probe times are wall clock (time.time()); the emulator's times are moved onto it
-with one offset measured at the start of the window. Quick: 10 s measured per graph, WARMUP_S
-after the driver's first joint_states and the first joint_commands that moved the robot
-(about 1.5 minutes in all); full: 2 minutes per graph. Run it before pinning the process to
-one core (the graphs inherit the affinity).
+The bus figures come from the emulator: it records the arrival time (time.monotonic(), one clock
+for every process) of every instruction that sets Goal Position (SYNC WRITE of address 116;
+Maestro: Set Target), and the IDs that took it. A bus cycle starts at a goal write more than
+CYCLE_GAP_S after the one before (the Maestro gets one Set Target per channel, all in one write; a
+Dynamixel cycle's SYNC READ alone takes longer than that). The emulator's physics thread holds the
+child's interpreter lock for about 0.4 ms per 4 ms tick (20 servos), which bounds how late it can
+note an arrival. Stamps and probe times are wall clock (time.time()); the emulator's times are
+moved onto it with one offset measured at the start of the window. Quick: 10 s measured per graph,
+WARMUP_S after the driver's first joint_states and the first joint_commands that moved the robot
+(about 1.5 minutes in all); full: 2 minutes per graph. Run it before pinning the process to one
+core (the graphs inherit the affinity).
 """
 
 import argparse
