@@ -14,3 +14,4 @@ servo_controller:
     rate_hz: 0.0                    # command rate; 0 = the joint map's rate_hz
     watchdog_s: 0.5                 # no joint_commands for this long: ease to the rest pose
     reconnect_interval_s: 1.0       # how often a lost Maestro is re-opened
+    realtime_priority: 50           # SCHED_FIFO command thread where permitted (0: off)

@@ -18,7 +18,8 @@
 Each graph speaks looped speech (graph_bench.speech_clip) through audio_player -> gesture
 (scheduled) -> retarget -> the robot's driver node, against the package's emulator of the
 robot's bus in a child process of its own (so its threads keep off this process's interpreter
-lock), on a free ROS domain:
+lock; under SCHED_FIFO where permitted, above the drivers' bus threads, as hardware that does not
+share the host's CPUs), on a free ROS domain:
 
 * ``dxl_run``: ``gesture run config/dynamixel.yaml --audio SPEECH --set
   dynamixel_driver.port=PORT``, the one-process graph, against an emulated bus of the
@@ -47,6 +48,7 @@ of each graph process and of the emulator, % of one core) and ``reason`` (None, 
 did not run; its other keys are then None). The killed graph adds ``killed_servo_id``,
 ``killed_servo_writes`` (the goal writes it took in the window: 0, it hears nothing) and
 ``kill_gap_ms_max`` (the longest pause of the bus from the kill to the window's end).
+``emulator_realtime`` says how the emulator was scheduled.
 
 The bus figures come from the emulator: it records the arrival time (time.monotonic(), one clock
 for every process) of every instruction that sets Goal Position (SYNC WRITE of address 116;
@@ -76,6 +78,7 @@ import time
 
 import numpy as np
 
+from gesture_node import dynamixel
 from gesture_node import graph_bench
 from gesture_node import node_bench
 from gesture_node import rosenv
@@ -88,6 +91,9 @@ KILL_SETTLE_S = 1.0                      # from the kill to the window
 START_TIMEOUT_S = 60.0                   # 2 cores: four processes import rclpy, onnxruntime
 STOP_TIMEOUT_S = 20.0
 EMULATOR_TIMEOUT_S = 30.0
+# The emulator stands in for hardware, which does not share the host's CPUs: its threads run
+# under SCHED_FIFO where the system permits it, above the drivers' bus threads (50).
+EMULATOR_RT_PRIORITY = 80
 KILLED_SERVO = 11                        # social_robot: right_shoulder_pitch, an XM430-W350
 RATE_FRACTION = 0.95                     # the rates' target: within 5 % of the configured rate
 CYCLE_GAP_S = 0.001                      # goal writes closer than this belong to one cycle
@@ -315,9 +321,10 @@ def serve_emulator(argv):
         raise SystemExit(0)
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    emulator, port, record, kill = _start_emulator(kind, joint_map)
+    with dynamixel.realtime(EMULATOR_RT_PRIORITY) as refused:
+        emulator, port, record, kill = _start_emulator(kind, joint_map)   # threads inherit it
     try:
-        print(port, flush=True)
+        print(port, refused or f'SCHED_FIFO {EMULATOR_RT_PRIORITY}', sep='\t', flush=True)
         for line in sys.stdin:
             command, _, argument = line.strip().partition(' ')
             if command == 'kill':
@@ -346,7 +353,8 @@ class EmulatorChild:
         self.process = subprocess.Popen(
             [sys.executable, '-c', _CHILD_CODE, robot.emulator, robot.joint_map], env=env,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.port = self._answer(f'the {robot.emulator} emulator did not start')
+        self.port, self.realtime = self._answer(
+            f'the {robot.emulator} emulator did not start').split('\t', 1)
 
     def _answer(self, what):
         ready, _, _ = select.select([self.process.stdout], [], [], EMULATOR_TIMEOUT_S)
@@ -605,6 +613,7 @@ def measure_graph(name, seconds, speech, model, folder):
     for process in cpu0:
         keys[f'cpu_percent_{process}'] = _round(100.0 * (cpu1[process] - cpu0[process])
                                                 / (end - start), 1)
+    keys['emulator_realtime'] = emulator.realtime
     return {f'{name}_{key}': value for key, value in keys.items()}
 
 
@@ -633,6 +642,7 @@ def failed_keys(name, reason):
         f'cpu_percent_{process}' for process in processes(name))
     result = {f'{name}_{key}': None for key in keys}
     result[f'{name}_configured_rate_hz'] = ROBOTS[GRAPHS[name][0]].rate_hz()
+    result[f'{name}_emulator_realtime'] = None
     result[f'{name}_reason'] = reason
     return result
 

@@ -29,18 +29,20 @@ node's executor is. Times are seconds on a steady clock (the hardware does not f
 
 import collections
 import math
+import sys
 import threading
 import time
 
 import numpy as np
 
-from gesture_node.dynamixel import DynamixelBus, JointConfig
+from gesture_node.dynamixel import DynamixelBus, JointConfig, realtime
 from gesture_node.errors import GestureError
 from gesture_node.maestro import MaestroChannel, MaestroSerial, MaestroUsb
 from gesture_node.safety import JointLimits, SafetyFilter, Watchdog
 
 OK, WARN, ERROR = 0, 1, 2     # diagnostic levels (diagnostic_msgs/DiagnosticStatus)
 RECENT_S = 5.0                # a problem this recent keeps the diagnostic at WARN
+SWITCH_INTERVAL_S = 0.0005    # GIL switch interval while a bus thread runs (Python's: 5 ms)
 
 
 def joint_limits(specs):
@@ -342,12 +344,21 @@ class CycleThread:
     from there. ``cycle`` returning False ends the thread (a failed cycle).
     """
 
-    def __init__(self, rate_hz, cycle, name='bus cycle', history=600):
-        """Describe the loop; nothing runs until start(). ``history``: cycles kept for timing()."""
+    def __init__(self, rate_hz, cycle, name='bus cycle', history=600, realtime_priority=None):
+        """
+        Describe the loop; nothing runs until start(). ``history``: cycles kept for timing().
+
+        ``realtime_priority`` (1..99): the thread runs under SCHED_FIFO at that priority where
+        the system permits it (as ros2_control's control thread does); ``realtime`` then says
+        whether it does, or why not.
+        """
         if not rate_hz > 0:
             raise GestureError(f'{name}: rate must be > 0 Hz, got {rate_hz!r}')
         self.rate_hz = float(rate_hz)
         self.name = name
+        self.realtime_priority = realtime_priority or None
+        self.realtime = 'off' if self.realtime_priority is None else 'starting'
+        self._started = threading.Event()
         self._cycle = cycle
         self._stop = threading.Event()
         self._thread = None
@@ -361,12 +372,17 @@ class CycleThread:
         return self._thread is not None and self._thread.is_alive()
 
     def start(self):
-        """Start the thread (no-op while it runs)."""
+        """Start the thread (no-op while it runs); shortens the process's GIL switch interval."""
         if self.running:
             return
+        # The bus thread blocks on the port about twice per servo and cycle, and each time
+        # waits for the interpreter lock up to the switch interval (5 ms by default).
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._stop.clear()
+        self._started.clear()
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
         self._thread.start()
+        self._started.wait(1.0)             # self.realtime is known from here on
 
     def stop(self, timeout_s=2.0):
         """Stop the thread; wait up to ``timeout_s`` for a cycle in progress (not from inside)."""
@@ -376,6 +392,13 @@ class CycleThread:
             thread.join(timeout_s)
 
     def _run(self):
+        with realtime(self.realtime_priority) as refused:
+            if self.realtime_priority is not None:
+                self.realtime = refused or f'SCHED_FIFO {self.realtime_priority}'
+            self._started.set()
+            self._loop()
+
+    def _loop(self):
         period = 1.0 / self.rate_hz
         deadline = time.monotonic()
         while not self._stop.is_set():

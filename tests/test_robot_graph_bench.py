@@ -215,6 +215,7 @@ def test_short_run_gives_finite_figures_for_every_graph(result):
             if key not in ('bus_jitter_ms_p99', 'motion_range_rad'):
                 assert value > 0, (graph, key, value)
         assert result[f'{graph}_servos_written'] == result[f'{graph}_servos_expected']
+        assert isinstance(result[f'{graph}_emulator_realtime'], str)
         for process in rgb.processes(graph):
             assert result[f'{graph}_cpu_percent_{process}'] >= 0.0, (graph, process)
     assert result['dxl_run_servos_expected'] == 20

@@ -62,6 +62,9 @@ PARAMS = (
           integer=(0, 508)),
     Param('reconnect_interval_s', 1.0, 'how often a lost port is re-opened',
           floating=(0.05, 60.0)),
+    Param('realtime_priority', 50, 'SCHED_FIFO priority of the bus thread where the system '
+          'permits it, as ros2_control runs its control thread (0: normal scheduling; used at '
+          'activate)', integer=(0, 99)),
     Param('autostart', True, 'configure and activate at start (no lifecycle manager needed)',
           read_only=True),
 )
@@ -130,8 +133,11 @@ class DynamixelDriverNode(LifecycleNode):
                 self.get_logger().error(f'activate failed: {e}')
                 self.diagnostics.update(ERROR, f'activate failed: {e}', publish_now=True)
                 return FAILURE
-            self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'dynamixel bus')
+            self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'dynamixel bus',
+                                    realtime_priority=self.params['realtime_priority'])
             self.loop.start()
+            if 'refused' in self.loop.realtime:
+                self.get_logger().warning(f'bus thread at normal priority: {self.loop.realtime}')
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -17,7 +17,9 @@ The rclpy side of ``gesture run``: construct a Graph's nodes in one context and 
 
 Nodes are built in the order given (gesture_node.run.Graph.start_order: audio sources last,
 after their subscribers) with ``parameter_overrides`` and one shared context, then spun by one
-MultiThreadedExecutor. A node that fails to build (GestureError: a missing model, a bad
+SingleThreadedExecutor (every callback of the graph is short, inference included; rclpy's
+multi-threaded wait loop holds the interpreter lock most of the time and starves the driver
+nodes' bus threads). A node that fails to build (GestureError: a missing model, a bad
 parameter, a port that does not open) or reports ERROR on /diagnostics right after start (a
 lifecycle driver whose configure failed) stops the run with that error, after the nodes built
 so far are destroyed. The run ends after ``duration`` seconds, or ``ease-out`` seconds after
@@ -32,7 +34,7 @@ import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
@@ -104,20 +106,6 @@ class _DoneWatch:
             self.done_at = time.monotonic()
 
 
-def _finish_callbacks(executor):
-    """
-    Let the callbacks the executor has handed to its threads run to their end.
-
-    Executor.shutdown() means to wait for them, but in rclpy 7.1 it tests its own shutdown flag
-    after setting it and never waits, so a callback still queued in the thread pool then finds
-    the executor's guard condition destroyed ("exception was never retrieved" at exit). Shutting
-    the pool down first (MultiThreadedExecutor's ``_executor``) waits for them.
-    """
-    pool = getattr(executor, '_executor', None)
-    if pool is not None:
-        pool.shutdown(wait=True)
-
-
 def run_graph(names, parameters, duration=None, record=None, context=None, stop=None):
     """
     Start the nodes ``names`` (in this order) with ``parameters`` {node: {name: value}}.
@@ -141,7 +129,7 @@ def run_graph(names, parameters, duration=None, record=None, context=None, stop=
         done = _DoneWatch(runner)
         if record:
             recorder = RecorderNode(record, nodes, context=context)   # before any spin
-        executor = MultiThreadedExecutor(context=context)
+        executor = SingleThreadedExecutor(context=context)
         for node in [runner, *nodes.values(), *([recorder] if recorder else [])]:
             executor.add_node(node)
         ease_out = ease_out_s(nodes)
@@ -166,7 +154,6 @@ def run_graph(names, parameters, duration=None, record=None, context=None, stop=
     finally:
         seconds = time.monotonic() - started
         if executor is not None:
-            _finish_callbacks(executor)
             executor.shutdown(timeout_sec=1.0)
         if recorder is not None:
             recorded = recorder.close()

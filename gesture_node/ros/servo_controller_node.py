@@ -62,6 +62,9 @@ PARAMS = (
           floating=(0.05, 10.0)),
     Param('reconnect_interval_s', 1.0, 'how often a lost Maestro is re-opened',
           floating=(0.05, 60.0)),
+    Param('realtime_priority', 50, 'SCHED_FIFO priority of the command thread where the '
+          'system permits it, as ros2_control runs its control thread (0: normal scheduling)',
+          integer=(0, 99), read_only=True),
 )
 
 
@@ -87,8 +90,11 @@ class ServoControllerNode(Node):
                                  RELIABLE_DEPTH)
         self.diagnostics = DiagnosticsPublisher(self, 'maestro',
                                                 hardware_id=self.driver.maestro.describe())
-        self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'maestro')
+        self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'maestro',
+                                realtime_priority=p['realtime_priority'])
         self.loop.start()
+        if 'refused' in self.loop.realtime:
+            self.get_logger().warning(f'command thread at normal priority: {self.loop.realtime}')
         self.get_logger().info(f'{len(self.driver.joint_names)} servos on '
                                f'{self.driver.maestro.describe()}')
 
