@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 import math
 import os
 import termios
+import threading
 import time
 
 from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite
@@ -305,6 +306,9 @@ class DynamixelBus:
         self.port = None
         self.port_lost = False
         self.ph = PacketHandler(2.0)
+        # Set by a shutdown: a cycle in progress skips its per-servo retries and probes (each
+        # may wait a packet timeout), so the torque-off that waits for it comes at once.
+        self.stopping = threading.Event()
 
     def _check_joints(self):
         if not self.joints:
@@ -584,11 +588,15 @@ class DynamixelBus:
                 errors[failed[0]] = f'sync read: {self.ph.getTxRxResult(failure)}'
             self._drain()
             for servo_id in failed:
+                if self.stopping.is_set():
+                    break
                 data, result, error = self._io(self.ph.readTxRx, servo_id, ADDR_STATE,
                                                STATE_LENGTH)
                 replies[servo_id] = (data, result, error)
         for j in self.joints:
             health, state = self.health[j.servo_id], self.states[j.name]
+            if self.stopping.is_set() and (health.stale or j.servo_id not in replies):
+                continue                  # not read: shutting down
             if health.stale:
                 self._probe(j, now, errors)
                 continue

@@ -149,6 +149,7 @@ class DynamixelDriver:
 
     def enable(self):
         """Start from where the servos are, then torque on."""
+        self.bus.stopping.clear()
         state = self.bus.read_state()
         self.follower.reset({n: s.position for n, s in state.joints.items()
                              if math.isfinite(s.position)})

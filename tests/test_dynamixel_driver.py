@@ -247,10 +247,10 @@ def test_silent_servo_goes_stale_while_others_move(bus, emulator):
     state = bus.read_state()
     assert state.joints['j3'].stale and not state.joints['j1'].stale
     assert 'no reply' in state.errors[3] and set(state.errors) == {3}
-    start = time.monotonic()
+    timeouts = bus.health[3].timeouts
     for _ in range(10):
         state = bus.read_state()
-    assert time.monotonic() - start < 0.2  # the silent servo no longer costs a timeout
+    assert bus.health[3].timeouts == timeouts  # stale: left out of the reads, no more timeouts
     assert state.joints['j3'].missed >= 10
     assert wait_for(lambda: abs(bus.read_state().joints['j4'].position - 0.6) < 0.01)
     assert bus.health[3].timeouts >= 1
@@ -260,6 +260,18 @@ def test_silent_servo_goes_stale_while_others_move(bus, emulator):
     assert wait_for(lambda: abs(bus.read_state().joints['j3'].position) < 0.01)
     assert bus.read_state().errors == {}
     assert emulator.value(3, 'torque_enable') == 1
+
+
+def test_stopping_cuts_the_retries_of_a_cycle_short(bus, emulator):
+    """Shutting down: a failed sync read is not followed by per-servo reads or probes."""
+    bus.torque(True)
+    emulator.set_no_reply(2)
+    bus.stopping.set()
+    state = bus.read_state()
+    assert all(h.timeouts == 0 and not h.stale for h in bus.health.values())
+    assert set(state.errors) <= {2} and state.joints['j1'].position == pytest.approx(0.0, abs=0.01)
+    bus.stopping.clear()
+    assert bus.read_state().joints['j2'].stale and bus.health[2].timeouts == 1
 
 
 def test_corrupted_status_is_counted_and_retried(bus, emulator):

@@ -40,6 +40,7 @@ from gesture_node.ros.shell import declare, Param, run_node
 from gesture_node.servo_drivers import CycleThread, DynamixelDriver
 
 RELIABLE_DEPTH = 10
+STATUS_PERIOD_S = 0.25     # diagnostic values refreshed 4 times a second, at once on trouble
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 PARAMS = (
@@ -80,6 +81,7 @@ class DynamixelDriverNode(LifecycleNode):
         self.driver = None
         self.fault = None          # why the loop stopped after a failed cycle
         self.loop = None           # the CycleThread while active
+        self._status_due = 0.0
         self._lock = threading.RLock()
         self.states = self.create_publisher(JointState, 'joint_states', RELIABLE_DEPTH)
         self.create_subscription(JointState, 'joint_commands', self._on_commands,
@@ -178,6 +180,8 @@ class DynamixelDriverNode(LifecycleNode):
 
     def _stop_loop(self):
         if self.loop is not None:
+            if self.driver is not None:
+                self.driver.bus.stopping.set()      # cut the cycle in progress short
             self.loop.stop()
 
     def _torque_off(self):
@@ -206,7 +210,10 @@ class DynamixelDriverNode(LifecycleNode):
             return False
         try:
             state = driver.cycle(t)
-            level, message, values = driver.status(t)
+            status = None
+            if state is None or state.errors or t >= self._status_due:
+                status = driver.status(t)
+                self._status_due = t + STATUS_PERIOD_S
         except Exception as e:  # anything unexpected: the servos must not keep torque
             self._fail(e)
             return False
@@ -217,7 +224,9 @@ class DynamixelDriverNode(LifecycleNode):
                     live, [state.joints[n].position for n in live],
                     self.get_clock().now().nanoseconds * 1e-9,
                     [state.joints[n].velocity for n in live]))
-            self.diagnostics.update(level, message, **values, **self.loop.timing())
+            if status is not None:
+                level, message, values = status
+                self.diagnostics.update(level, message, **values, **self.loop.timing())
         except Exception as e:  # the context shut down (Ctrl-C) under the bus thread: stop
             if self.context.ok():
                 self._fail(e)

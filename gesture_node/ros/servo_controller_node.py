@@ -39,6 +39,7 @@ from gesture_node.ros.shell import declare, Param, run_node
 from gesture_node.servo_drivers import CycleThread, MaestroDriver
 
 RELIABLE_DEPTH = 10
+STATUS_PERIOD_S = 0.25     # diagnostic values refreshed 4 times a second, at once on trouble
 
 PARAMS = (
     Param('port', '/dev/ttyACM0', 'serial port: the Maestro Command Port (or TTL serial)',
@@ -76,6 +77,7 @@ class ServoControllerNode(Node):
         super().__init__('servo_controller', **kwargs)
         self._lock = threading.Lock()
         self.driver = self.loop = None
+        self._status_due = 0.0
         p = declare(self, PARAMS, self._apply)
         if usb_backend is None and p['usb_emulator']:
             from gesture_node.emulate import RemoteUsbBackend
@@ -119,7 +121,10 @@ class ServoControllerNode(Node):
         """One command cycle, on the loop thread; False (the loop ends) after a failure."""
         try:
             positions = self.driver.cycle(t)
-            level, message, values = self.driver.status(t)
+            status = None
+            if positions is None or t >= self._status_due:
+                status = self.driver.status(t)
+                self._status_due = t + STATUS_PERIOD_S
         except Exception as e:  # anything unexpected: relax rather than hold a pose
             self._fail(e)
             return False
@@ -129,7 +134,9 @@ class ServoControllerNode(Node):
                 self.states.publish(messages.joint_state(
                     live, [positions[n] for n in live],
                     self.get_clock().now().nanoseconds * 1e-9))
-            self.diagnostics.update(level, message, **values, **self.loop.timing())
+            if status is not None:
+                level, message, values = status
+                self.diagnostics.update(level, message, **values, **self.loop.timing())
         except Exception as e:  # the context shut down (Ctrl-C) under the loop thread: stop
             if self.context.ok():
                 self._fail(e)
