@@ -25,7 +25,6 @@ own: graph_bench (live and scheduled graphs in one ``gesture run`` process each)
 (microphone and gesture_generator each in its own process, CPU per node) and robot_bench.
 """
 
-import json
 import os
 import resource
 import subprocess
@@ -270,9 +269,5 @@ def main(args):
     if args.seconds <= 0:
         raise GestureError('--seconds must be > 0')
     result = run(args.model, args.seconds, args.full)
-    text = json.dumps(result, indent=2, sort_keys=True)
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, 'w') as f:
-            f.write(text + '\n')
-    print(text)
+    from gesture_node import graph_bench
+    graph_bench.emit_json(result, args.json)

@@ -52,6 +52,7 @@ measured per graph (about 45 s in all); full: 5 minutes per graph (10 minutes of
 Call it before pinning the process to one core: the graphs' processes inherit the affinity.
 """
 
+import json
 import os
 import pathlib
 import shutil
@@ -130,6 +131,16 @@ def frame_accounting(stamps_by_topic, fps=frames.FPS):
     return last - first + 1, sum(1 for slot in received if first <= slot <= last)
 
 
+def emit_json(result, path=None):
+    """Print ``result`` as indented JSON (sorted keys); with ``path``, write it there too."""
+    text = json.dumps(result, indent=2, sort_keys=True)
+    if path:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, 'w') as f:
+            f.write(text + '\n')
+    print(text)
+
+
 def _round(value, digits=1):
     return None if value is None or not np.isfinite(value) else round(float(value), digits)
 
@@ -152,27 +163,69 @@ def _count(values, key):
 
 # -- the probe (this process's ROS side) ------------------------------------------------------
 
-class Probe:
-    """A node that records the arrival of every gesture frame and the latest diagnostics."""
+class SpinningProbe:
+    """
+    A node in an rclpy context of its own on ``domain_id``, spun by a thread: a bench's observer.
 
-    def __init__(self, domain_id):
-        """Start an rclpy context on ``domain_id`` with the subscriptions, spun by a thread."""
+    Subclasses create their subscriptions in ``subscribe()`` (called before spinning starts)
+    and keep what they record under ``self._lock``.
+    """
+
+    def __init__(self, domain_id, name, what):
+        """Start the context and the node, subscribe, spin; ``what`` names the bench in errors."""
         try:
             import rclpy
-            from diagnostic_msgs.msg import DiagnosticArray
-            from geometry_msgs.msg import PoseArray
             from rclpy.executors import SingleThreadedExecutor
-            from rclpy.qos import QoSProfile, ReliabilityPolicy
-            from sensor_msgs.msg import JointState
         except ImportError as e:
-            raise GestureError(f'graph bench: needs ROS 2 (rclpy and the standard messages): '
+            raise GestureError(f'{what}: needs ROS 2 (rclpy and the standard messages): '
                                f'{e}') from None
         self._rclpy = rclpy
         self.context = rclpy.context.Context()
         rclpy.init(args=[], context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('graph_bench_probe', context=self.context)
-        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        self.node = rclpy.create_node(name, context=self.context)
         self._lock = threading.Lock()
+        try:
+            self.subscribe()
+        except ImportError as e:
+            raise GestureError(f'{what}: needs ROS 2 (rclpy and the standard messages): '
+                               f'{e}') from None
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+        self._thread.start()
+
+    def subscribe(self):
+        """Create the subscriptions on ``self.node``."""
+        raise NotImplementedError
+
+    def _spin(self):
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        """Stop spinning, destroy the node and shut the context down."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+class Probe(SpinningProbe):
+    """A node that records the arrival of every gesture frame and the latest diagnostics."""
+
+    def __init__(self, domain_id):
+        """Start the probe on ``domain_id``."""
+        super().__init__(domain_id, 'graph_bench_probe', 'graph bench')
+
+    def subscribe(self):
+        """Gesture frames and /diagnostics."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
         self.arrivals = {}
         self.diagnostics = {}
         for topic, kind in zip(TOPICS, (PoseArray, PoseArray, JointState)):
@@ -180,15 +233,6 @@ class Probe:
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                       QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.reset()
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name='graph_bench_probe', daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
 
     def _recorder(self, topic):
         def record(msg):
@@ -221,14 +265,6 @@ class Probe:
             arrivals = {t: tuple(np.array(c, np.float64).reshape(-1, 2).T)
                         for t, c in self.arrivals.items()}
             return arrivals, dict(self.diagnostics)
-
-    def close(self):
-        """Stop spinning, destroy the node and shut the context down."""
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 # -- PulseAudio -------------------------------------------------------------------------------

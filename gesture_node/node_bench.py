@@ -176,39 +176,52 @@ def _measure(probe, commands, env, seconds, folder):
                 procs[name] = subprocess.Popen(command, env=env, stdout=log,
                                                stderr=subprocess.STDOUT)
         deadline = time.monotonic() + START_TIMEOUT_S
-        while probe.frames_seen() == 0 and time.monotonic() < deadline and _alive(procs):
+        while probe.frames_seen() == 0 and time.monotonic() < deadline and alive(procs):
             time.sleep(0.05)
         if probe.frames_seen() == 0:
-            raise GestureError(f'node bench: no gesture frames ({_last_words(procs, logs)})')
+            raise GestureError(f'node bench: no gesture frames ({last_words(procs, logs)})')
         time.sleep(WARMUP_S)
-        cpu0 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in procs.items()}
-        start = time.time()
-        while time.time() - start < seconds and _alive(procs):
-            time.sleep(0.1)
-        if not _alive(procs):
-            raise GestureError(f'node bench: a node exited early ({_last_words(procs, logs)})')
-        cpu1 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in procs.items()}
-        end = time.time()
+        start, end, cpu = measure_window(procs, procs, seconds, logs, 'node bench')
     finally:
         for proc in procs.values():
             graph_bench._stop(proc)
         time.sleep(graph_bench.DRAIN_S)
-    cpu = {n: 100.0 * (cpu1[n] - cpu0[n]) / (end - start) for n in procs}
     arrivals, diagnostics = probe.snapshot()
     return cpu, arrivals, diagnostics, start, end
 
 
-def _alive(procs):
+def measure_window(procs, watched, seconds, logs, what):
+    """
+    Wait ``seconds`` while every process of ``procs`` runs; return (start, end, CPU %).
+
+    Times are wall clock; CPU % is {name: utime + stime per wall second, % of one core} of the
+    ``watched`` processes. A process of ``procs`` that ends early is a GestureError.
+    """
+    cpu0 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in watched.items()}
+    start = time.time()
+    while time.time() - start < seconds and alive(procs):
+        time.sleep(0.1)
+    if not alive(procs):
+        raise GestureError(f'{what}: a process ended early ({last_words(procs, logs)})')
+    cpu1 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in watched.items()}
+    end = time.time()
+    return start, end, {n: 100.0 * (cpu1[n] - cpu0[n]) / (end - start) for n in watched}
+
+
+def alive(procs):
+    """Whether every process of ``procs`` ({name: Popen}) still runs."""
     return all(p.poll() is None for p in procs.values())
 
 
-def _last_words(procs, logs):
+def last_words(procs, logs):
+    """One line per process: running or its exit status, and its last error (or last) line."""
     words = []
     for name, proc in procs.items():
         with open(logs[name], errors='replace') as f:
             lines = f.read().strip().splitlines()
+        errors = [line for line in lines if 'error' in line.lower()]
         state = 'running' if proc.poll() is None else f'exited {proc.returncode}'
-        words.append(f'{name} {state}: {(lines or ["no output"])[-1].strip()}')
+        words.append(f'{name} {state}: {(errors or lines or ["no output"])[-1].strip()}')
     return '; '.join(words)
 
 

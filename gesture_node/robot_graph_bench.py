@@ -65,7 +65,6 @@ core (the graphs inherit the affinity).
 
 import argparse
 from dataclasses import dataclass
-import json
 import math
 import os
 import select
@@ -73,7 +72,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 import numpy as np
@@ -403,38 +401,21 @@ class EmulatorChild:
 
 # -- the probe --------------------------------------------------------------------------------
 
-class CommandProbe:
+class CommandProbe(graph_bench.SpinningProbe):
     """A node in this process noting every joint_commands and joint_states message's arrival."""
 
     def __init__(self, domain_id):
-        """Start an rclpy context on ``domain_id`` with the two subscriptions, spun by a thread."""
-        try:
-            import rclpy
-            from rclpy.executors import SingleThreadedExecutor
-            from rclpy.qos import QoSProfile, ReliabilityPolicy
-            from sensor_msgs.msg import JointState
-        except ImportError as e:
-            raise GestureError(f'robot graph bench: needs ROS 2 (rclpy, sensor_msgs): {e}') \
-                from None
-        self._rclpy = rclpy
-        self.context = rclpy.context.Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('robot_graph_bench_probe', context=self.context)
+        """Start the probe on ``domain_id``."""
+        super().__init__(domain_id, 'robot_graph_bench_probe', 'robot graph bench')
+
+    def subscribe(self):
+        """joint_commands and joint_states, reliable."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self._lock = threading.Lock()
         self.commands, self.states = [], []
         self.node.create_subscription(JointState, 'joint_commands', self._on_command, qos)
         self.node.create_subscription(JointState, 'joint_states', self._on_state, qos)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name='robot_graph_bench_probe',
-                                        daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
 
     def _on_command(self, msg):
         now = time.time()
@@ -468,14 +449,6 @@ class CommandProbe:
         received = np.array([c[0] for c in full], np.float64)
         stamps = np.array([c[1] for c in full], np.float64)
         return received, stamps, positions.reshape(len(full), width), np.array(states)
-
-    def close(self):
-        """Stop spinning, destroy the node and shut the context down."""
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 # -- one graph --------------------------------------------------------------------------------
@@ -520,21 +493,6 @@ def _environment(domain_id, folder):
     return env
 
 
-def _last_words(procs, logs):
-    words = []
-    for name, proc in procs.items():
-        with open(logs[name], errors='replace') as f:
-            lines = f.read().strip().splitlines()
-        errors = [line for line in lines if 'error' in line.lower()]
-        state = 'running' if proc.poll() is None else f'exited {proc.returncode}'
-        words.append(f'{name} {state}: {(errors or lines or ["no output"])[-1].strip()}')
-    return '; '.join(words)
-
-
-def _alive(procs):
-    return all(p.poll() is None for p in procs.values())
-
-
 def _stop_all(procs):
     """Ctrl-C (SIGINT) every process at once, as a user stops a launch; kill the stragglers."""
     for proc in procs.values():
@@ -574,7 +532,7 @@ def measure_graph(name, seconds, speech, model, folder):
                 procs[node] = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
                                                stdout=log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + START_TIMEOUT_S
-        while not (min(probe.seen()) and probe.moving()) and _alive(procs) and \
+        while not (min(probe.seen()) and probe.moving()) and node_bench.alive(procs) and \
                 time.monotonic() < deadline:
             time.sleep(0.05)
         if not (min(probe.seen()) and probe.moving()):
@@ -582,22 +540,15 @@ def measure_graph(name, seconds, speech, model, folder):
             raise GestureError(f'{name}: {commands_seen} joint_commands ('
                                f'{"moving" if probe.moving() else "no motion"}) and '
                                f'{states_seen} joint_states within {START_TIMEOUT_S:g} s '
-                               f'({_last_words(procs, logs)})')
+                               f'({node_bench.last_words(procs, logs)})')
         time.sleep(WARMUP_S)
         kill_at = None
         if killed is not None:
             kill_at = emulator.kill(killed)
             time.sleep(KILL_SETTLE_S)
         offset = _wall_minus_monotonic()
-        watched = {**procs, 'emulator': emulator.process}
-        cpu0 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in watched.items()}
-        start = time.time()
-        while time.time() - start < seconds and _alive(procs):
-            time.sleep(0.1)
-        if not _alive(procs):
-            raise GestureError(f'{name}: a process ended early ({_last_words(procs, logs)})')
-        cpu1 = {n: graph_bench.process_cpu_seconds(p.pid) for n, p in watched.items()}
-        end = time.time()
+        start, end, cpu = node_bench.measure_window(
+            procs, {**procs, 'emulator': emulator.process}, seconds, logs, name)
     finally:
         _stop_all(procs or {})
         try:
@@ -610,9 +561,8 @@ def measure_graph(name, seconds, speech, model, folder):
     times, ids = writes
     keys = graph_keys(record, (times + offset, ids), servo_ids(robot), rate, (start, end),
                       killed, None if kill_at is None else kill_at + offset)
-    for process in cpu0:
-        keys[f'cpu_percent_{process}'] = _round(100.0 * (cpu1[process] - cpu0[process])
-                                                / (end - start), 1)
+    for process, percent in cpu.items():
+        keys[f'cpu_percent_{process}'] = _round(percent, 1)
     keys['emulator_realtime'] = emulator.realtime
     return {f'{name}_{key}': value for key, value in keys.items()}
 
@@ -708,12 +658,7 @@ def main(argv=None):
     except GestureError as e:
         print(f'robot graph bench: error: {e}', file=sys.stderr)
         return 1
-    text = json.dumps(result, indent=2, sort_keys=True)
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, 'w') as f:
-            f.write(text + '\n')
-    print(text)
+    graph_bench.emit_json(result, args.json)
     return 0
 
 

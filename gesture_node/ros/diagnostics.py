@@ -36,6 +36,7 @@ from diagnostic_msgs.msg import KeyValue
 from gesture_node.errors import GestureError
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+REFRESH_S = 0.25       # due(): values refreshed 4 times a second (published once a second)
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 TOPIC = '/diagnostics'
 
@@ -78,8 +79,16 @@ class DiagnosticsPublisher:
         self._level = STALE
         self._message = 'no data yet'
         self._values = {}
+        self._refresh_due = 0.0
         self._publisher = node.create_publisher(DiagnosticArray, TOPIC, 10)
         self._timer = node.create_timer(period, self.publish, callback_group=callback_group)
+
+    def due(self, now, urgent=False):
+        """Whether a fast loop should refresh the values at ``now``: every REFRESH_S, or urgent."""
+        if urgent or now >= self._refresh_due:
+            self._refresh_due = now + REFRESH_S
+            return True
+        return False
 
     @property
     def level(self):

@@ -40,7 +40,6 @@ from gesture_node.ros.shell import declare, Param, run_node
 from gesture_node.servo_drivers import CycleThread, DynamixelDriver
 
 RELIABLE_DEPTH = 10
-STATUS_PERIOD_S = 0.25     # diagnostic values refreshed 4 times a second, at once on trouble
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 PARAMS = (
@@ -81,7 +80,6 @@ class DynamixelDriverNode(LifecycleNode):
         self.driver = None
         self.fault = None          # why the loop stopped after a failed cycle
         self.loop = None           # the CycleThread while active
-        self._status_due = 0.0
         self._lock = threading.RLock()
         self.states = self.create_publisher(JointState, 'joint_states', RELIABLE_DEPTH)
         self.create_subscription(JointState, 'joint_commands', self._on_commands,
@@ -210,10 +208,8 @@ class DynamixelDriverNode(LifecycleNode):
             return False
         try:
             state = driver.cycle(t)
-            status = None
-            if state is None or state.errors or t >= self._status_due:
-                status = driver.status(t)
-                self._status_due = t + STATUS_PERIOD_S
+            trouble = state is None or bool(state.errors)
+            status = driver.status(t) if self.diagnostics.due(t, trouble) else None
         except Exception as e:  # anything unexpected: the servos must not keep torque
             self._fail(e)
             return False

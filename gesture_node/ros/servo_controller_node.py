@@ -39,7 +39,6 @@ from gesture_node.ros.shell import declare, Param, run_node
 from gesture_node.servo_drivers import CycleThread, MaestroDriver
 
 RELIABLE_DEPTH = 10
-STATUS_PERIOD_S = 0.25     # diagnostic values refreshed 4 times a second, at once on trouble
 
 PARAMS = (
     Param('port', '/dev/ttyACM0', 'serial port: the Maestro Command Port (or TTL serial)',
@@ -77,7 +76,6 @@ class ServoControllerNode(Node):
         super().__init__('servo_controller', **kwargs)
         self._lock = threading.Lock()
         self.driver = self.loop = None
-        self._status_due = 0.0
         p = declare(self, PARAMS, self._apply)
         if usb_backend is None and p['usb_emulator']:
             from gesture_node.emulate import RemoteUsbBackend
@@ -121,10 +119,8 @@ class ServoControllerNode(Node):
         """One command cycle, on the loop thread; False (the loop ends) after a failure."""
         try:
             positions = self.driver.cycle(t)
-            status = None
-            if positions is None or t >= self._status_due:
-                status = self.driver.status(t)
-                self._status_due = t + STATUS_PERIOD_S
+            due = self.diagnostics.due(t, urgent=positions is None)
+            status = self.driver.status(t) if due else None
         except Exception as e:  # anything unexpected: relax rather than hold a pose
             self._fail(e)
             return False
