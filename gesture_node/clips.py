@@ -16,8 +16,8 @@
 """
 The training format: one clip = one ``.npz`` file in a dataset folder.
 
-A clip is a gesture sequence (the DESIGN.md frame layout, 15 Hz) plus the speech it goes with
-and per-frame confidence masks:
+A clip is a gesture sequence (the frame layout of docs/design.md, 15 Hz) plus the speech it goes
+with and per-frame confidence masks:
 
 * the sequence arrays and name lists of :mod:`gesture_node.frames` (``body``, ``head_rotation``,
   ``hands``, ``face``, ``fps``, ``body_joints``, ``hand_joints``, ``face_blendshapes``),

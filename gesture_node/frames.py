@@ -149,7 +149,7 @@ class GestureSequence:
                                fps=self.fps)
 
     def save(self, path, **extra):
-        """Write the DESIGN.md .npz sequence format (plus any ``extra`` arrays)."""
+        """Write the .npz sequence format of docs/design.md (plus any ``extra`` arrays)."""
         save_npz(path, self, **extra)
 
 

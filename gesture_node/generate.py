@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""``gesture generate``: speech audio in, a DESIGN.md gesture sequence (.npz) out."""
+"""``gesture generate``: speech audio in, a gesture sequence (.npz, docs/design.md) out."""
 
 import sys
 import time
@@ -41,7 +41,7 @@ def add_arguments(parser):
     """Add the ``gesture generate`` options to ``parser``."""
     parser.add_argument('audio', help='WAV/FLAC/OGG/MP3 file, any rate and channel count')
     parser.add_argument('-o', '--output', required=True,
-                        help='output .npz (DESIGN.md sequence format)')
+                        help='output .npz (the sequence format of docs/design.md)')
     parser.add_argument('--model', help='model .onnx (its .json card beside it); default: the '
                                         'bundled models/default.onnx')
     parser.add_argument('--streaming', action='store_true',

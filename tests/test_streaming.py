@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""Streaming inference equals the offline generator (DESIGN.md "Streaming")."""
+"""Streaming inference equals the offline generator (docs/design.md, "Audio and the network")."""
 
 from hypothesis import given, settings, strategies as st
 import numpy as np

@@ -14,7 +14,7 @@
 
 
 """
-Conversions between the core's numpy arrays and the standard ROS 2 messages of DESIGN.md.
+Conversions between the core's numpy arrays and the standard ROS 2 messages of the graph.
 
 One owner for every message layout of the graph:
 
