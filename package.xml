@@ -12,6 +12,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -38,13 +40,16 @@
   <!-- ffmpeg: audio fallback decoding, video rendering; espeak-ng (TTS) and the PortAudio
        runtime (libportaudio2) are installed by the Makefile on Debian/Ubuntu. -->
   <exec_depend>ffmpeg</exec_depend>
-  <!-- rosdep resolves these two *-pip keys with pip (no Debian/Ubuntu package exists). -->
+  <exec_depend>python3-soundfile</exec_depend>
+  <!-- rosdep resolves these *-pip keys with pip (no Debian/Ubuntu package exists). -->
   <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-sounddevice-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <!--
-    No rosdep key exists for these; install them with pip (requirements.txt pins them):
-    soundfile (Debian's python3-soundfile has no rosdep key), rosbags (bag reading without a
-    ROS install), and for training/export only: torch, onnx (requirements-train.txt).
+    Not rosdep keys, pinned for pip: training and export (torch: requirements-train.txt; onnx:
+    requirements.txt), video annotation (mediapipe, opencv: requirements-video.txt) and the
+    benchmarks' threadpoolctl (requirements.txt). tests/test_packaging.py checks this list
+    against the imports.
   -->
 
   <test_depend>ament_copyright</test_depend>

@@ -54,7 +54,7 @@ setup(
     package_data={PACKAGE: ['share/*.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        (SHARE, ['package.xml']),
+        (SHARE, ['package.xml', 'gesture_node/share/fastdds_loopback.xml']),
         *share_files('launch', suffixes=('.py', '.xml', '.yaml')),
         *share_files('config', recursive=True),
         *share_files('urdf', recursive=True),

@@ -84,6 +84,79 @@ def test_package_xml_is_format_3_with_the_required_dependencies(distribution):
     assert not missing, f'package.xml lacks test_depend {sorted(missing)}'
 
 
+# Every third-party module the package imports (gesture_node/, launch/), and where it comes
+# from: a rosdep key of package.xml for what the nodes and the command line need ...
+ROSDEP_KEYS = {
+    'rclpy': 'rclpy', 'rcl_interfaces': 'rcl_interfaces',
+    'builtin_interfaces': 'builtin_interfaces', 'std_msgs': 'std_msgs',
+    'sensor_msgs': 'sensor_msgs', 'geometry_msgs': 'geometry_msgs',
+    'visualization_msgs': 'visualization_msgs', 'trajectory_msgs': 'trajectory_msgs',
+    'diagnostic_msgs': 'diagnostic_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
+    'launch': 'launch', 'launch_ros': 'launch_ros', 'ament_index_python': 'ament_index_python',
+    'dynamixel_sdk': 'dynamixel_sdk', 'numpy': 'python3-numpy', 'scipy': 'python3-scipy',
+    'yaml': 'python3-yaml', 'serial': 'python3-serial', 'usb': 'python3-usb',
+    'tqdm': 'python3-tqdm', 'PIL': 'python3-pil', 'soundfile': 'python3-soundfile',
+    'onnxruntime': 'python3-onnxruntime-pip', 'sounddevice': 'python3-sounddevice-pip',
+    'rosbags': 'python3-rosbags-pip'}
+# ... or a pinned pip requirement for the optional parts (training, video, benchmarks).
+PIP_ONLY = {'torch': ('requirements-train.txt', 'torch'), 'onnx': ('requirements.txt', 'onnx'),
+            'mediapipe': ('requirements-video.txt', 'mediapipe'),
+            'cv2': ('requirements-video.txt', 'opencv-contrib-python'),
+            'google': ('requirements.txt', 'protobuf'),
+            'threadpoolctl': ('requirements.txt', 'threadpoolctl')}
+# exec_depends that no module imports, and the text that shows what uses them.
+NOT_IMPORTED = {'robot_state_publisher': ('gesture_node/launch_helpers.py',
+                                          "'robot_state_publisher'"),
+                'tf2_ros': ('gesture_node/launch_helpers.py', "'tf2_ros'"),
+                'lifecycle_msgs': ('gesture_node/ros/dynamixel_driver_node.py',
+                                   'rclpy.lifecycle'),
+                'ffmpeg': ('gesture_node/audio.py', "'ffmpeg'")}
+
+
+def third_party_imports():
+    """Return {top-level module: a file importing it} for gesture_node/ and launch/."""
+    found = {}
+    for path in sorted([*(REPO / 'gesture_node').rglob('*.py'), *(REPO / 'launch').glob('*.py')]):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split('.')[0]
+                if top not in sys.stdlib_module_names and top != 'gesture_node':
+                    found.setdefault(top, path.relative_to(REPO).as_posix())
+    return found
+
+
+def test_every_import_is_a_dependency():
+    """Each imported module has its rosdep key in package.xml, or a pinned pip requirement."""
+    exec_depends = {d.name for d in parse_package(str(REPO)).exec_depends}
+    for module, where in third_party_imports().items():
+        if module in PIP_ONLY:
+            requirements, name = PIP_ONLY[module]
+            assert re.search(rf'^{re.escape(name)}==', (REPO / requirements).read_text(),
+                             re.MULTILINE), f'{where} imports {module}: no {name} pin in ' \
+                f'{requirements}'
+            continue
+        assert module in ROSDEP_KEYS, f'{where} imports {module}: no rosdep key known for it'
+        assert ROSDEP_KEYS[module] in exec_depends, (
+            f'{where} imports {module}: package.xml lacks <exec_depend>{ROSDEP_KEYS[module]}')
+
+
+def test_every_dependency_is_used():
+    """No stale exec_depend: each is imported, or named where it is used."""
+    imported = {ROSDEP_KEYS.get(m) for m in third_party_imports()}
+    for dependency in parse_package(str(REPO)).exec_depends:
+        if dependency.name in imported:
+            continue
+        assert dependency.name in NOT_IMPORTED, f'package.xml: {dependency.name} is not used'
+        path, text = NOT_IMPORTED[dependency.name]
+        assert text in (REPO / path).read_text(), f'{dependency.name}: {text} not in {path}'
+
+
 def test_ament_index_marker_and_package_xml_are_installed(distribution):
     """Install the resource-index marker and package.xml where ament_index looks for them."""
     files = installed_files(distribution)
@@ -116,8 +189,9 @@ def test_launch_files_define_a_launch_description():
 
 
 def test_fastdds_profile_is_package_data(distribution):
-    """The loopback profile ships inside the Python package (rosenv finds it there)."""
+    """The loopback profile ships in the Python package (rosenv finds it) and share/."""
     assert distribution.package_data == {'gesture_node': ['share/*.xml']}
+    assert installed_files(distribution)['gesture_node/share/fastdds_loopback.xml'] == SHARE
     assert (REPO / 'gesture_node' / 'share' / 'fastdds_loopback.xml').is_file()
     assert 'tests' not in distribution.packages
 
