@@ -30,8 +30,14 @@ IDS = (1, 2, 3, 4)
 
 
 def make_bus(*args, **kwargs):
-    """Make a DynamixelBus with timeouts that a loaded test machine does not trip."""
-    kwargs.setdefault('latency_timer_ms', 40.0)
+    """
+    Make a DynamixelBus with timeouts that a loaded test machine does not trip.
+
+    The emulator answers from a thread of this process: with two CPU hogs beside the suite its
+    reply came later than the 82 ms packet timeout of a 40 ms latency timer. 150 ms gives 302 ms;
+    only the tests of a silent servo wait it out.
+    """
+    kwargs.setdefault('latency_timer_ms', 150.0)
     return DynamixelBus(*args, **kwargs)
 
 
@@ -52,7 +58,7 @@ def bus(emulator):
 
 
 def wait_for(condition, timeout=3.0):
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + 3 * timeout        # x3: a loaded machine still gets there
     while time.monotonic() < deadline:
         if condition():
             return True

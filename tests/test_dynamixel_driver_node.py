@@ -96,8 +96,14 @@ def torque(emulator):
 
 
 def driver_node(context, emulator, joint_map_path, **params):
-    """Create a DynamixelDriverNode on the emulator's port."""
+    """
+    Create a DynamixelDriverNode on the emulator's port.
+
+    The emulator answers from a thread of the test process, late when the machine is loaded:
+    a 150 ms latency timer (302 ms packet timeout) keeps a late reply from reading as silence.
+    """
     params = dict(port=emulator.port, joint_map=str(joint_map_path), **params)
+    params.setdefault('latency_timer_ms', 150.0)
     return DynamixelDriverNode(context=context, parameter_overrides=overrides(**params))
 
 
