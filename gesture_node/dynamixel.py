@@ -763,32 +763,3 @@ class DynamixelBus:
             else:
                 next_start = time.monotonic()  # overran: start the next cycle now
         return LoopStats(rate_hz, np.diff(np.array(starts)), np.array(busy), reconnects)
-
-
-def benchmark(rate_hz=100.0, ids='1-13', model='XM430-W350', baud_rate=1_000_000,
-              duration_s=10.0, realtime_priority=None):
-    """
-    Time run_loop against the emulator in a child process; return LoopStats.summary().
-
-    The goals sweep every joint through a slow sine, so the servos move the whole time. With
-    `realtime_priority` the loop and the emulator (which stands in for hardware that does not
-    share the host's CPUs) run under SCHED_FIFO.
-    """
-    from gesture_node.emulators.dynamixel_bus import EmulatorProcess, parse_ids
-
-    config = [JointConfig(f'joint{i}', i, model=model) for i in parse_ids(ids)]
-    with realtime(realtime_priority) as refused:
-        with EmulatorProcess(ids, model, baud_rate) as emulator:
-            with DynamixelBus(emulator.port, baud_rate, config) as bus:
-                bus.torque(True)
-                start = time.monotonic()
-
-                def goals():
-                    angle = 0.5 * math.sin(time.monotonic() - start)
-                    return {j.name: angle for j in config}
-                stats = bus.run_loop(rate_hz, goals, lambda state: None,
-                                     duration_s=duration_s)
-    summary = stats.summary()
-    summary.update(servos=len(config), baud_rate=baud_rate, model=model,
-                   realtime=realtime_priority if not refused else None)
-    return summary

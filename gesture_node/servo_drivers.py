@@ -350,8 +350,8 @@ class CycleThread:
         Describe the loop; nothing runs until start(). ``history``: cycles kept for timing().
 
         ``realtime_priority`` (1..99): the thread runs under SCHED_FIFO at that priority where
-        the system permits it (as ros2_control's control thread does); ``realtime`` then says
-        whether it does, or why not.
+        the system permits it (as ros2_control's control thread does); once started,
+        ``realtime`` says how it is scheduled and ``refused`` why not (None when it is not).
         """
         if not rate_hz > 0:
             raise GestureError(f'{name}: rate must be > 0 Hz, got {rate_hz!r}')
@@ -359,6 +359,7 @@ class CycleThread:
         self.name = name
         self.realtime_priority = realtime_priority or None
         self.realtime = 'off' if self.realtime_priority is None else 'starting'
+        self.refused = None
         self._started = threading.Event()
         self._cycle = cycle
         self._stop = threading.Event()
@@ -395,6 +396,7 @@ class CycleThread:
     def _run(self):
         with realtime(self.realtime_priority) as refused:
             if self.realtime_priority is not None:
+                self.refused = refused
                 self.realtime = refused or f'SCHED_FIFO {self.realtime_priority}'
             self._started.set()
             self._loop()

@@ -136,7 +136,7 @@ class DynamixelDriverNode(LifecycleNode):
             self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'dynamixel bus',
                                     realtime_priority=self.params['realtime_priority'])
             self.loop.start()
-            if 'refused' in self.loop.realtime:
+            if self.loop.refused:
                 self.get_logger().warning(f'bus thread at normal priority: {self.loop.realtime}')
         return super().on_activate(state)
 

@@ -93,7 +93,7 @@ class ServoControllerNode(Node):
         self.loop = CycleThread(self.driver.rate_hz, self._cycle, 'maestro',
                                 realtime_priority=p['realtime_priority'])
         self.loop.start()
-        if 'refused' in self.loop.realtime:
+        if self.loop.refused:
             self.get_logger().warning(f'command thread at normal priority: {self.loop.realtime}')
         self.get_logger().info(f'{len(self.driver.joint_names)} servos on '
                                f'{self.driver.maestro.describe()}')
