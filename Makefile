@@ -29,7 +29,7 @@ ROS_ENV = export FASTRTPS_DEFAULT_PROFILES_FILE="$(PROFILE)" \
 	FASTDDS_DEFAULT_PROFILES_FILE="$(PROFILE)" RMW_IMPLEMENTATION=rmw_fastrtps_cpp \
 	PATH="$(BIN):$$PATH"; \
 	ROS_DOMAIN_ID=$$("$(BIN)/python" -c \
-	'from gesture_node.rosenv import free_domain_id; print(free_domain_id())'); \
+	'from gesture_node.ros.environment import free_domain_id; print(free_domain_id())'); \
 	export ROS_DOMAIN_ID
 
 .PHONY: setup setup-train setup-video system-packages test demo bench lint clean distclean

@@ -22,16 +22,16 @@ from setuptools import setup
 PACKAGE = 'gesture_node'
 SHARE = os.path.join('share', PACKAGE)
 
-# Node shells, `ros2 run gesture_node NAME`: NAME -> gesture_node.ros.<module>:main.
+# Node shells, `ros2 run gesture_node NAME`: NAME -> gesture_node.ros.nodes.<module>:main.
 # The generator node is `gesture_generator` because `gesture` is the command-line tool.
 NODES = {
-    'microphone': 'microphone_node',
-    'audio_player': 'audio_player_node',
-    'gesture_generator': 'gesture_node',
-    'retarget': 'retarget_node',
-    'sim_robot': 'sim_robot_node',
-    'dynamixel_driver': 'dynamixel_driver_node',
-    'servo_controller': 'servo_controller_node',
+    'microphone': 'microphone',
+    'audio_player': 'audio_player',
+    'gesture_generator': 'gesture',
+    'retarget': 'retarget',
+    'sim_robot': 'sim_robot',
+    'dynamixel_driver': 'dynamixel_driver',
+    'servo_controller': 'servo_controller',
 }
 
 
@@ -73,7 +73,7 @@ setup(
     entry_points={
         'console_scripts': [
             'gesture = gesture_node.cli:main',
-            *(f'{name} = gesture_node.ros.{module}:main' for name, module in NODES.items()),
+            *(f'{name} = gesture_node.ros.nodes.{module}:main' for name, module in NODES.items()),
         ],
     },
 )

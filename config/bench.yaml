@@ -1,4 +1,4 @@
-# Graph config of the ROS 2 graph benchmark (gesture_node/graph_bench.py, part of `gesture bench`):
+# Graph config of the ROS 2 graph benchmark (gesture_node/bench/ros_graph.py, part of `gesture bench`):
 # the audio source and the gesture node, nothing downstream.
 #
 #   gesture run bench --mic                    # live: microphone -> gesture (latency, CPU)

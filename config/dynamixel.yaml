@@ -5,7 +5,7 @@
 #   ros2 launch gesture_node dynamixel.launch.py port:=/dev/ttyUSB0 baud_rate:=1000000
 #
 # Without hardware: `gesture emulate dynamixel --joint-map social_robot` prints a port.
-# Format: see config/sim.yaml and gesture_node/run.py. Torque goes off when the run ends.
+# Format: see config/sim.yaml and gesture_node/ros/run.py. Torque goes off when the run ends.
 gesture_run:
   ros__parameters:
     nodes: [audio_player, gesture, retarget, dynamixel_driver]

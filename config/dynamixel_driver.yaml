@@ -1,4 +1,4 @@
-# dynamixel_driver lifecycle node (gesture_node/ros/dynamixel_driver_node.py).
+# dynamixel_driver lifecycle node (gesture_node/ros/nodes/dynamixel_driver.py).
 # Without hardware: `gesture emulate dynamixel --ids 1-25` prints a port to use here (all
 # emulated servos are one model, so use a joint map whose servos are all of that model).
 dynamixel_driver:

@@ -1,4 +1,4 @@
-# gesture node (gesture_node/ros/gesture_node.py): audio/mfcc -> gesture/body|hands|face|markers.
+# gesture node (gesture_node/ros/nodes/gesture.py): audio/mfcc -> gesture/body|hands|face|markers.
 # ROS 2 params file: ros2 run gesture_node gesture_generator --ros-args --params-file
 # config/gesture.yaml. Values here are the defaults.
 gesture:

@@ -4,7 +4,7 @@
 #   gesture run maestro --mic
 #
 # Without hardware: `gesture emulate maestro` prints a port (a 12-channel Mini Maestro; the
-# robot uses channels 0-6). Format: see config/sim.yaml and gesture_node/run.py. The servos go
+# robot uses channels 0-6). Format: see config/sim.yaml and gesture_node/ros/run.py. The servos go
 # limp when the run ends.
 gesture_run:
   ros__parameters:

@@ -1,4 +1,4 @@
-# retarget node (gesture_node/ros/retarget_node.py): gesture frames -> joint_commands.
+# retarget node (gesture_node/ros/nodes/retarget.py): gesture frames -> joint_commands.
 # ROS 2 params file: ros2 run gesture_node retarget --ros-args --params-file config/retarget.yaml
 retarget:
   ros__parameters:

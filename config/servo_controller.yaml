@@ -1,4 +1,4 @@
-# servo_controller node (gesture_node/ros/servo_controller_node.py): hobby servos on a Maestro.
+# servo_controller node (gesture_node/ros/nodes/servo_controller.py): hobby servos on a Maestro.
 # Without hardware: `gesture emulate maestro` prints a port; `gesture emulate maestro --usb`
 # prints a socket path for usb_emulator (with usb: true).
 servo_controller:

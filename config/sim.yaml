@@ -5,7 +5,7 @@
 #   gesture run sim --mic                    # live microphone (the gesture node goes live)
 #   ros2 launch gesture_node sim_playback.launch.py file:=speech.wav    # the same, via launch
 #
-# Format (gesture_node/run.py): a ROS 2 params file. gesture_run lists the nodes (ROS node
+# Format (gesture_node/ros/run.py): a ROS 2 params file. gesture_run lists the nodes (ROS node
 # names) and the per-node params files (config/NODE.yaml) this file builds on; each node block
 # below overrides those for this graph. `ros2 launch` passes the same files to every node.
 gesture_run:

@@ -1,4 +1,4 @@
-# sim_robot node (gesture_node/ros/sim_robot_node.py): URDF robot with servo dynamics.
+# sim_robot node (gesture_node/ros/nodes/sim_robot.py): URDF robot with servo dynamics.
 sim_robot:
   ros__parameters:
     joint_map: social_robot         # its URDF and rest pose; '' with robot_description_file

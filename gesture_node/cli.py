@@ -35,23 +35,25 @@ from gesture_node.errors import GestureError
 # name -> {sub-name: (module, help)} for command groups.
 COMMANDS = {
     'generate': ('gesture_node.generate', 'speech audio -> gesture sequence (.npz)'),
-    'render': ('gesture_node.render', 'gesture sequence -> video of the character (and robot)'),
+    'render': ('gesture_node.render.scene',
+               'gesture sequence -> video of the character (and robot)'),
     'demo': ('gesture_node.demo', 'speak a sentence, generate gestures, render out/demo.mp4'),
-    'run': ('gesture_node.run', 'run a ROS 2 graph config in one process'),
-    'annotate': ('gesture_node.annotate', 'videos of a person talking -> training clips'),
-    'synth-corpus': ('gesture_node.synth.corpus', 'make the synthetic TTS + motion corpus'),
-    'train': ('gesture_node.train', 'train a model on a clip folder'),
-    'export': ('gesture_node.train', 'export a training run to NAME.onnx + NAME.json',
+    'run': ('gesture_node.ros.run', 'run a ROS 2 graph config in one process'),
+    'annotate': ('gesture_node.data.annotate', 'videos of a person talking -> training clips'),
+    'synth-corpus': ('gesture_node.data.synth.corpus', 'make the synthetic TTS + motion corpus'),
+    'train': ('gesture_node.train.trainer', 'train a model on a clip folder'),
+    'export': ('gesture_node.train.trainer', 'export a training run to NAME.onnx + NAME.json',
                'add_export_arguments', 'export_main'),
-    'evaluate': ('gesture_node.evaluate', 'metrics table of a model on held-out clips'),
-    'bench': ('gesture_node.bench', 'speed and memory benchmarks (JSON)'),
+    'evaluate': ('gesture_node.evaluate.evaluation', 'metrics table of a model on held-out clips'),
+    'bench': ('gesture_node.bench.inference', 'speed and memory benchmarks (JSON)'),
     'dataset': {
-        'info': ('gesture_node.dataset', 'minutes, clips, subjects and coverage of a folder'),
+        'info': ('gesture_node.data.dataset', 'minutes, clips, subjects and coverage of a folder'),
     },
     'import': {
-        'beat2': ('gesture_node.importers.beat2', 'BEAT2 SMPL-X take -> training clips'),
+        'beat2': ('gesture_node.data.importers.beat2', 'BEAT2 SMPL-X take -> training clips'),
     },
-    'emulate': ('gesture_node.emulate', 'servo buses without hardware: emulate dynamixel|maestro'),
+    'emulate': ('gesture_node.drivers.emulate',
+                'servo buses without hardware: emulate dynamixel|maestro'),
 }
 
 

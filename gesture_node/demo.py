@@ -28,11 +28,11 @@ import time
 
 import numpy as np
 
-from gesture_node import audio
-from gesture_node import features
-from gesture_node import runtime
-from gesture_node import tts
+from gesture_node.audio import features
+from gesture_node.audio import io
+from gesture_node.audio import tts
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 
 DEFAULT_TEXT = ('Hello! I am a robot, and I talk with my hands. When I explain something, '
                 'my arms move with the rhythm of my speech, and when I stop, I rest.')
@@ -45,14 +45,14 @@ def _stage(number, total, text):
 
 def run_demo(text=None, out_dir='out', model_path=None, robot=DEMO_ROBOT, size=(1280, 720)):
     """Run the demo; return the paths written (npz, wav, mp4)."""
-    from gesture_node import render
+    from gesture_node.render import scene
     text = DEFAULT_TEXT if text is None else text
     total = 5
     t0 = time.perf_counter()
     model = runtime.GestureModel.load(model_path or runtime.default_model_path())
     _stage(1, total, f'loaded the model {model.name} ({model.path})')
     _stage(2, total, f'speaking {len(text.split())} words with espeak-ng')
-    samples = audio.normalize_loudness(tts.speak(text), features.SAMPLE_RATE)
+    samples = io.normalize_loudness(tts.speak(text), features.SAMPLE_RATE)
     _stage(3, total, f'generating gestures for {len(samples) / features.SAMPLE_RATE:.1f} s of '
                      f'speech with {model.name}')
     seq = model.generate(features.mfcc(samples))
@@ -61,10 +61,10 @@ def run_demo(text=None, out_dir='out', model_path=None, robot=DEMO_ROBOT, size=(
     _stage(4, total, f'writing {npz} and {wav}')
     seq.save(npz, audio=samples.astype(np.float32),
              sample_rate=np.int32(features.SAMPLE_RATE))
-    audio.write_wav(wav, samples, features.SAMPLE_RATE)
+    io.write_wav(wav, samples, features.SAMPLE_RATE)
     beside = f' with the {robot} beside the character' if robot else ''
     _stage(5, total, f'rendering {mp4}{beside}')
-    render.render_video(seq, mp4, (samples, features.SAMPLE_RATE), size=size, robot=robot)
+    scene.render_video(seq, mp4, (samples, features.SAMPLE_RATE), size=size, robot=robot)
     print(f'done in {time.perf_counter() - t0:.1f} s: {mp4}', file=sys.stderr)
     return npz, wav, mp4
 

@@ -18,11 +18,11 @@
 import sys
 import time
 
-from gesture_node import audio
-from gesture_node import features
-from gesture_node import runtime
-from gesture_node import streaming
+from gesture_node.audio import features
+from gesture_node.audio import io
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
+from gesture_node.stream import streamer
 
 
 def generate_from_audio(model, samples, streaming_mode=False, lookahead_frames=None,
@@ -31,9 +31,9 @@ def generate_from_audio(model, samples, streaming_mode=False, lookahead_frames=N
     mfcc = features.mfcc(samples)
     if not streaming_mode:
         return model.generate(mfcc)
-    seq, _ = streaming.stream_features(model, mfcc, block_frames=1,
-                                       lookahead_frames=lookahead_frames,
-                                       smoothing_mode=smoothing_mode)
+    seq, _ = streamer.stream_features(model, mfcc, block_frames=1,
+                                      lookahead_frames=lookahead_frames,
+                                      smoothing_mode=smoothing_mode)
     return seq
 
 
@@ -65,10 +65,10 @@ def main(args):
     model = runtime.GestureModel.load(args.model or runtime.default_model_path(),
                                       threads=args.threads)
     t0 = time.perf_counter()
-    samples, rate = audio.load_audio(args.audio, target_rate=features.SAMPLE_RATE)
+    samples, rate = io.load_audio(args.audio, target_rate=features.SAMPLE_RATE)
     seq = generate_from_audio(
         model, samples, streaming_mode=args.streaming,
-        lookahead_frames=streaming.lookahead_frames_from_ms(args.lookahead_ms),
+        lookahead_frames=streamer.lookahead_frames_from_ms(args.lookahead_ms),
         smoothing_mode=args.smoothing or 'centered')
     seq.save(args.output)
     seconds = len(samples) / rate

@@ -21,11 +21,11 @@ microphone -> gesture (live) -> retarget -> dynamixel_driver (Protocol 2.0 X-ser
 goes off when it stops), with robot_state_publisher fed the measured joint_states for RViz
 and gesture_body placed beside the robot. Parameters: config/NODE.yaml, then
 config/dynamixel.yaml (what `gesture run dynamixel --mic` uses), then the launch arguments
-(gesture_node.launch_helpers). Without hardware, `gesture emulate dynamixel --joint-map
+(gesture_node.ros.launch_helpers). Without hardware, `gesture emulate dynamixel --joint-map
 social_robot` prints a port to use.
 """
 
-from gesture_node.launch_helpers import launch_description
+from gesture_node.ros.launch_helpers import launch_description
 
 GRAPH = 'dynamixel.yaml'
 ARGUMENTS = (

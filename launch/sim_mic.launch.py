@@ -20,10 +20,10 @@ A simulated robot gesturing live to the microphone.
 
 microphone -> gesture (live) -> retarget -> sim_robot, with robot_state_publisher for RViz
 and gesture_body placed beside the robot. Parameters: config/NODE.yaml, then config/sim.yaml
-(what `gesture run sim --mic` uses), then the launch arguments (gesture_node.launch_helpers).
+(what `gesture run sim --mic` uses), then the launch arguments (gesture_node.ros.launch_helpers).
 """
 
-from gesture_node.launch_helpers import launch_description
+from gesture_node.ros.launch_helpers import launch_description
 
 GRAPH = 'sim.yaml'
 ARGUMENTS = (

@@ -22,11 +22,11 @@ A simulated robot gesturing to audio known ahead: a file, a rosbag2 bag or text 
 audio_player -> gesture (scheduled) -> retarget -> sim_robot, with robot_state_publisher for
 RViz and gesture_body placed beside the robot. Parameters: config/NODE.yaml, then
 config/sim.yaml (what `gesture run sim` uses), then the launch arguments
-(gesture_node.launch_helpers). With use_sim_time:=true the audio_player publishes /clock from
+(gesture_node.ros.launch_helpers). With use_sim_time:=true the audio_player publishes /clock from
 its audio clock (it stays on the system clock itself) and every other node runs on it.
 """
 
-from gesture_node.launch_helpers import launch_description
+from gesture_node.ros.launch_helpers import launch_description
 
 GRAPH = 'sim.yaml'
 SENTENCE = 'Hello! I am a robot, and I move my arms and my head when I talk.'

@@ -32,8 +32,8 @@ import tempfile
 import numpy as np
 import pytest
 
-from gesture_node import features
-from gesture_node.audio import write_wav
+from gesture_node.audio import features
+from gesture_node.audio.io import write_wav
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED_SPEECH = REPO.parent / 'shared' / 'data' / 'speech' / 'lj'
@@ -48,7 +48,7 @@ def speech_wav(folder):
         return real
     if shutil.which('espeak-ng') is None:
         pytest.skip(f'no speech: {real} absent and espeak-ng not installed')
-    from gesture_node.tts import speak
+    from gesture_node.audio.tts import speak
     path = pathlib.Path(folder) / 'speech.wav'
     write_wav(path, speak(TTS_TEXT), 16000)
     return path

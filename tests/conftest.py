@@ -22,12 +22,12 @@ import signal
 
 import pytest
 
-from gesture_node import rosenv
+from gesture_node.ros import environment
 
 # Loopback-only DDS and a domain of our own, before any test imports rclpy.
-rosenv.configure_ros_environment(
+environment.configure_ros_environment(
     domain_id=int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID')
-    else rosenv.free_domain_id())
+    else environment.free_domain_id())
 
 # A shell starts background jobs (`make test &`, a CI step in the background) with SIGINT ignored,
 # and an ignored signal stays ignored across exec: the `gesture` children the tests stop with

@@ -39,14 +39,14 @@ TINY_WIDTHS = {
 def tiny_config(**overrides):
     """Return a narrow ModelConfig (same depth, pooling and receptive field as the default)."""
     pytest.importorskip('torch', reason='torch (the training extra) is needed to build models')
-    from gesture_node import model
-    return model.ModelConfig(**{**TINY_WIDTHS, **overrides})
+    from gesture_node.model import unet
+    return unet.ModelConfig(**{**TINY_WIDTHS, **overrides})
 
 
 def make_model(directory, name='tiny', config=None, seed=0):
     """Export a seeded random model to ``directory/NAME.onnx`` (+ card); return its path."""
     config = config or tiny_config()
-    from gesture_node import export
+    from gesture_node.model import export
     return export.export_random_model(config, os.path.join(os.fspath(directory), f'{name}.onnx'),
                                       seed=seed)
 

@@ -35,13 +35,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import shared_file
-from gesture_node import clips
 from gesture_node import frames
 from gesture_node import skeleton
-from gesture_node.annotate import batch
-from gesture_node.annotate import extract
-from gesture_node.annotate import face_geometry
-from gesture_node.annotate import postprocess as pp
+from gesture_node.data import clips
+from gesture_node.data.annotate import batch
+from gesture_node.data.annotate import extract
+from gesture_node.data.annotate import face_geometry
+from gesture_node.data.annotate import postprocess as pp
 from gesture_node.errors import GestureError
 
 HAS_FFMPEG = shutil.which('ffmpeg') is not None and shutil.which('ffprobe') is not None
@@ -458,11 +458,11 @@ def _edges(on):
 def test_frame_times_are_on_the_audio_clock(mouth_videos, variant, start_times):
     """Every frame's time is its pts on the clock of the decoded audio: mouth and tone agree."""
     pytest.importorskip('mediapipe')
-    from gesture_node import audio
+    from gesture_node.audio import io
     info = extract.probe_video(mouth_videos[variant])
     times, mouth = zip(*[(t, _mouth_open(rgb)) for _, t, rgb in extract.read_frames(info)])
     times, mouth = np.array(times), np.array(mouth)
-    speech, rate = audio.load_audio(info.path, 16000, normalize=False)
+    speech, rate = io.load_audio(info.path, 16000, normalize=False)
     blocks = np.abs(speech[:len(speech) // 80 * 80]).reshape(-1, 80).max(axis=1)   # 5 ms
     opened = times[1:][np.diff(mouth) > 0]                 # the first frame showing the mouth
     sounded = (_edges(blocks > 0.1)[::2] + 1) * 80 / rate  # the first 5 ms with the tone
@@ -493,7 +493,7 @@ def _mouth_tracks(info):
 
 
 def _annotated_jaw_and_loudness(path, tmp_path, **options):
-    from gesture_node import metrics
+    from gesture_node.evaluate import metrics
     info = extract.probe_video(path)
     record, _ = batch.finish_video(path, 'mouth', _mouth_tracks(info), str(tmp_path),
                                    batch.Options(face_model='x.task', **options))
@@ -547,7 +547,7 @@ def _speech_and_jaw(seconds, sound_late, seed=0, fps=30.0):
 
 def test_sync_estimate_flags_a_sound_that_is_out_of_step():
     """In step: r at 0 high, no flag; sound 0.25 s late (loud while the jaw closes): flagged."""
-    from gesture_node.annotate import av_sync
+    from gesture_node.data.annotate import av_sync
     good = av_sync.estimate(*_speech_and_jaw(8.0, 0.0))
     assert good.r_at_zero > 0.5 and abs(good.lag_s) <= 0.02 and not good.out_of_step
     assert good.note() == ''

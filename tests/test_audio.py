@@ -22,7 +22,7 @@ import pytest
 import soundfile
 
 from conftest import shared_file
-from gesture_node.audio import load_audio, normalize_loudness, resample, write_wav
+from gesture_node.audio.io import load_audio, normalize_loudness, resample, write_wav
 from gesture_node.errors import GestureError
 
 HAS_FFMPEG = shutil.which('ffmpeg') is not None

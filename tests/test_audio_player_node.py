@@ -37,12 +37,14 @@ import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
 from conftest import rclpy_context
-from gesture_node import bags, features
-from gesture_node.audio import load_audio
-from gesture_node.audio_source import LiveCapture
+from gesture_node.audio import bags
+from gesture_node.audio import features
+from gesture_node.audio.capture import LiveCapture
+from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
-from gesture_node.ros import audio_player_node, messages
-from gesture_node.ros.audio_player_node import AudioPlayerNode
+from gesture_node.ros import messages
+from gesture_node.ros.nodes import audio_player
+from gesture_node.ros.nodes.audio_player import AudioPlayerNode
 from robot_node_helpers import DEEP_SENSOR_QOS, DiagnosticsCollector, overrides
 from robot_node_helpers import probe_node, spinning, values, wait_until
 
@@ -376,7 +378,7 @@ def test_corrupt_file_and_bag_fail_at_start_up(ros_context, speech, tmp_path):
 def test_main_exits_nonzero_with_one_line():
     """A missing file on the command line: one error line on stderr, exit status 1."""
     proc = subprocess.run(
-        [sys.executable, '-m', 'gesture_node.ros.audio_player_node', '--ros-args',
+        [sys.executable, '-m', 'gesture_node.ros.nodes.audio_player', '--ros-args',
          '-p', 'file:=/nonexistent/speech.wav'], capture_output=True, text=True, timeout=60,
         cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert proc.returncode == 1
@@ -388,4 +390,4 @@ def test_params_file_holds_the_defaults():
     """config/audio_player.yaml is a ROS 2 params file with exactly the declared defaults."""
     loaded = yaml.safe_load((REPO / 'config' / 'audio_player.yaml').read_text())
     params = loaded['audio_player']['ros__parameters']
-    assert params == {p.name: p.default for p in audio_player_node.PARAMS}
+    assert params == {p.name: p.default for p in audio_player.PARAMS}

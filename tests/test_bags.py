@@ -20,8 +20,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 import soundfile
 
 from audio_helpers import speech_wav
-from gesture_node import bags, features
-from gesture_node.audio import load_audio, normalize_loudness, resample
+from gesture_node.audio import bags
+from gesture_node.audio import features
+from gesture_node.audio.io import load_audio, normalize_loudness, resample
 from gesture_node.errors import GestureError
 
 

@@ -22,14 +22,14 @@ import pytest
 import soundfile
 
 from conftest import shared_file
-from gesture_node import clips
-from gesture_node import dataset
-from gesture_node import features
 from gesture_node import frames
 from gesture_node import skeleton
+from gesture_node.audio import features
+from gesture_node.data import clips
+from gesture_node.data import dataset
+from gesture_node.data.importers import beat2
+from gesture_node.data.importers import smplx_skeleton as sk
 from gesture_node.errors import GestureError
-from gesture_node.importers import beat2
-from gesture_node.importers import smplx_skeleton as sk
 
 B = frames.BODY
 

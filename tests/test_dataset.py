@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Tests of gesture_node.dataset: windows, masks, splits without leakage, stats, info."""
+"""Tests of gesture_node.data.dataset: windows, masks, splits without leakage, stats, info."""
 
 import argparse
 import json
@@ -23,11 +23,11 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from gesture_node import clips
-from gesture_node import dataset
-from gesture_node import features
 from gesture_node import frames
 from gesture_node import skeleton
+from gesture_node.audio import features
+from gesture_node.data import clips
+from gesture_node.data import dataset
 from gesture_node.errors import GestureError
 
 RATE = features.SAMPLE_RATE
@@ -123,7 +123,7 @@ def test_mostly_masked_windows_are_dropped(tmp_path):
 def test_short_clips_are_skipped_with_a_warning(tmp_path, caplog):
     make_clip(tmp_path / 'short.npz', 30)
     make_clip(tmp_path / 'long.npz', 80)
-    with caplog.at_level(logging.WARNING, logger='gesture_node.dataset'):
+    with caplog.at_level(logging.WARNING, logger='gesture_node.data.dataset'):
         ds = dataset.WindowDataset(str(tmp_path))
     assert ds.skipped_short == 1 and len(ds) == 17
     assert '1 of 2 clips/segments are shorter than a window' in caplog.text

@@ -31,8 +31,8 @@ import uuid
 
 import pytest
 
-from gesture_node import rosenv
 from gesture_node.errors import GestureError
+from gesture_node.ros import environment
 
 # One rclpy process: 'talker' publishes the token at 10 Hz, 'listener' prints 'heard' once it
 # has received it. Both keep running (sockets open) until the test closes their stdin.
@@ -66,7 +66,7 @@ node.destroy_node()
 rclpy.shutdown()
 """
 
-DDS_VARIABLES = rosenv.PROFILE_VARIABLES + (
+DDS_VARIABLES = environment.PROFILE_VARIABLES + (
     'RMW_IMPLEMENTATION', 'ROS_DOMAIN_ID', 'ROS_LOCALHOST_ONLY', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
     'ROS_STATIC_PEERS')
 
@@ -76,10 +76,10 @@ def peer_environment(tmp_path, with_profile=True):
     env = {name: value for name, value in os.environ.items() if name not in DDS_VARIABLES}
     env['ROS_LOG_DIR'] = str(tmp_path / 'ros_log')
     if with_profile:
-        rosenv.configure_ros_environment(domain_id=rosenv.free_domain_id(), environ=env)
+        environment.configure_ros_environment(domain_id=environment.free_domain_id(), environ=env)
     else:
         env.update(RMW_IMPLEMENTATION='rmw_fastrtps_cpp', ROS_DOMAIN_ID=str(
-            rosenv.free_domain_id()))
+            environment.free_domain_id()))
     return env
 
 
@@ -154,7 +154,7 @@ def test_decode_address_reads_proc_net_format():
 def test_two_processes_exchange_a_message_on_loopback_only(tmp_path):
     """Talker and listener meet and talk; every socket either holds is bound to 127.0.0.1."""
     env = peer_environment(tmp_path)
-    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(rosenv.loopback_profile_path())
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(environment.loopback_profile_path())
     topic, token = f'loopback_check_{os.getpid()}', uuid.uuid4().hex
     listener = start_peer('listener', topic, token, env, tmp_path)
     talker = start_peer('talker', topic, token, env, tmp_path)
@@ -190,8 +190,8 @@ def test_without_the_profile_fast_dds_binds_beyond_loopback(tmp_path):
 def test_configure_sets_both_profile_variables_rmw_and_domain():
     """Point FASTRTPS_ (Fast DDS 2.x) and FASTDDS_ (3.x) at the shipped profile."""
     env = {}
-    in_force = rosenv.configure_ros_environment(domain_id=42, environ=env)
-    profile = str(rosenv.loopback_profile_path())
+    in_force = environment.configure_ros_environment(domain_id=42, environ=env)
+    profile = str(environment.loopback_profile_path())
     assert env == in_force == {
         'FASTRTPS_DEFAULT_PROFILES_FILE': profile, 'FASTDDS_DEFAULT_PROFILES_FILE': profile,
         'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp', 'ROS_DOMAIN_ID': '42'}
@@ -204,7 +204,7 @@ def test_configure_keeps_the_users_choices(tmp_path):
     own.write_text('<dds/>')
     env = {'FASTDDS_DEFAULT_PROFILES_FILE': str(own), 'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp',
            'ROS_DOMAIN_ID': '7'}
-    rosenv.configure_ros_environment(environ=env)
+    environment.configure_ros_environment(environ=env)
     assert env == {'FASTDDS_DEFAULT_PROFILES_FILE': str(own),
                    'FASTRTPS_DEFAULT_PROFILES_FILE': str(own),
                    'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp', 'ROS_DOMAIN_ID': '7'}
@@ -214,25 +214,26 @@ def test_configure_rejects_a_missing_profile_and_bad_domains(tmp_path):
     """Refuse a profile variable naming no file, and domain ids outside 0..101."""
     missing = tmp_path / 'nowhere.xml'
     with pytest.raises(GestureError, match='does not exist'):
-        rosenv.configure_ros_environment(
+        environment.configure_ros_environment(
             environ={'FASTRTPS_DEFAULT_PROFILES_FILE': str(missing)})
     for bad in (-1, 102, 1.5, '3', True):
         with pytest.raises(GestureError, match='domain id'):
-            rosenv.configure_ros_environment(domain_id=bad, environ={})
+            environment.configure_ros_environment(domain_id=bad, environ={})
 
 
 def test_free_domain_id_skips_a_domain_in_use():
     """A domain whose first discovery port is taken on 127.0.0.1 counts as in use."""
-    domain = rosenv.free_domain_id()
-    assert 1 <= domain <= 100 and not rosenv.domain_in_use(domain)
-    port = rosenv.PORT_BASE + rosenv.DOMAIN_GAIN * domain + rosenv.METATRAFFIC_UNICAST_OFFSET
+    domain = environment.free_domain_id()
+    assert 1 <= domain <= 100 and not environment.domain_in_use(domain)
+    port = (environment.PORT_BASE + environment.DOMAIN_GAIN * domain
+            + environment.METATRAFFIC_UNICAST_OFFSET)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
         holder.bind(('127.0.0.1', port))
-        assert rosenv.domain_in_use(domain)
+        assert environment.domain_in_use(domain)
 
         class OnlyThatDomainFirst:
             def shuffle(self, candidates):
                 candidates.remove(domain)
                 candidates.insert(0, domain)
 
-        assert rosenv.free_domain_id(rng=OnlyThatDomainFirst()) != domain
+        assert environment.free_domain_id(rng=OnlyThatDomainFirst()) != domain

@@ -22,8 +22,9 @@ import time
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from gesture_node.dynamixel import DynamixelBus, JointConfig, realtime
-from gesture_node.emulators.dynamixel_bus import DynamixelBusEmulator, ERROR_OVERLOAD
+from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig, realtime
+from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
+from gesture_node.drivers.emulators.dynamixel_bus import ERROR_OVERLOAD
 from gesture_node.errors import GestureError
 
 IDS = (1, 2, 3, 4)

@@ -34,14 +34,16 @@ import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 
-from gesture_node.dynamixel import RAD_PER_TICK
-from gesture_node.emulators.dynamixel_bus import DynamixelBusEmulator, servos_of_joint_map
+from gesture_node.drivers.dynamixel import RAD_PER_TICK
+from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
+from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+from gesture_node.drivers.servo_drivers import CommandFollower, CycleThread, DynamixelDriver, ERROR
+from gesture_node.drivers.servo_drivers import joint_limits
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import load_joint_map, package_roots
+from gesture_node.robot.joint_map import load_joint_map
 from gesture_node.ros import messages
-from gesture_node.ros.dynamixel_driver_node import DynamixelDriverNode, PARAMS
-from gesture_node.servo_drivers import CommandFollower, CycleThread, DynamixelDriver, ERROR
-from gesture_node.servo_drivers import joint_limits
+from gesture_node.ros.nodes.dynamixel_driver import DynamixelDriverNode, PARAMS
+from gesture_node.share import package_roots
 from robot_node_helpers import Collector, config_parameters, declared_defaults
 from robot_node_helpers import DiagnosticsCollector, overrides
 from robot_node_helpers import probe_node, spinning, values, wait_until
@@ -288,7 +290,7 @@ def test_signal_turns_torque_off(tmp_path, emulator, joint_map_path, sig):
                PYTHONPATH=os.pathsep.join(filter(None, [str(REPO),
                                                         os.environ.get('PYTHONPATH')])))
     child = subprocess.Popen(
-        [sys.executable, '-m', 'gesture_node.ros.dynamixel_driver_node', '--ros-args',
+        [sys.executable, '-m', 'gesture_node.ros.nodes.dynamixel_driver', '--ros-args',
          '-p', f'port:={emulator.port}', '-p', f'joint_map:={joint_map_path}'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

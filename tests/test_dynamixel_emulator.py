@@ -28,9 +28,10 @@ from hypothesis import given, settings, strategies as st
 import pytest
 import serial
 
-from gesture_node.emulators import dynamixel_bus as bus_mod
-from gesture_node.emulators import protocol2 as p2
-from gesture_node.emulators.dynamixel_bus import DynamixelBusEmulator, EmulatedServo
+from gesture_node.drivers.emulators import dynamixel_bus as bus_mod
+from gesture_node.drivers.emulators import protocol2 as p2
+from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
+from gesture_node.drivers.emulators.dynamixel_bus import EmulatedServo
 from gesture_node.errors import GestureError
 
 PH = PacketHandler(2.0)
@@ -487,7 +488,7 @@ def test_mixed_models_on_one_bus():
 
 def test_every_model_of_the_bundled_joint_maps_is_emulated():
     """The emulator and the driver know the same models, and the bundled robots use them."""
-    import gesture_node.dynamixel as driver
+    import gesture_node.drivers.dynamixel as driver
     assert set(bus_mod.MODELS) <= set(driver.MODELS)
     for name, model in bus_mod.MODELS.items():
         assert driver.MODELS[name].number == model.number

@@ -26,26 +26,26 @@ import pytest
 from sensor_msgs.msg import JointState
 import usb.core
 
-from gesture_node.dynamixel import DynamixelBus, JointConfig
-from gesture_node.emulate import RemoteUsbBackend
+from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
+from gesture_node.drivers.emulate import RemoteUsbBackend
+from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial, MaestroUsb
 from gesture_node.errors import GestureError
-from gesture_node.maestro import MaestroChannel, MaestroSerial, MaestroUsb
 from gesture_node.ros import messages
-from gesture_node.ros.servo_controller_node import ServoControllerNode
+from gesture_node.ros.nodes.servo_controller import ServoControllerNode
 from robot_node_helpers import overrides, probe_node, spinning, wait_until
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
 class Emulator:
-    """``python -m gesture_node.emulate ARGS`` in a child process; ``path`` = its line."""
+    """``python -m gesture_node.drivers.emulate ARGS`` in a child process; ``path`` = its line."""
 
     def __init__(self, *args):
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             filter(None, [str(REPO), os.environ.get('PYTHONPATH')])))
-        self.process = subprocess.Popen([sys.executable, '-m', 'gesture_node.emulate', *args],
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True, env=env)
+        self.process = subprocess.Popen(
+            [sys.executable, '-m', 'gesture_node.drivers.emulate', *args],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         ready, _, _ = select.select([self.process.stdout], [], [], 20.0)
         self.path = self.process.stdout.readline().strip() if ready else ''
 
@@ -137,7 +137,7 @@ def test_bad_arguments_are_one_line(tmp_path):
     """Bad IDs or a link path that is a real file: exit 1 with one line on stderr."""
     for args in (['dynamixel', '--ids', '5-300'],
                  ['dynamixel', '--link', str(tmp_path)]):
-        result = subprocess.run([sys.executable, '-m', 'gesture_node.emulate', *args],
+        result = subprocess.run([sys.executable, '-m', 'gesture_node.drivers.emulate', *args],
                                 capture_output=True, text=True, timeout=30, cwd=REPO)
         assert result.returncode == 1
         assert result.stderr.startswith('gesture emulate: error: ')

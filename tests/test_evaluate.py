@@ -25,15 +25,15 @@ import pytest
 import soundfile
 
 from conftest import shared_file
-from gesture_node import clips
-from gesture_node import evaluate
-from gesture_node import features
-from gesture_node import fgd
 from gesture_node import frames
-from gesture_node import metrics
 from gesture_node import skeleton
-from gesture_node import speech_eval
+from gesture_node.audio import features
+from gesture_node.data import clips
 from gesture_node.errors import GestureError
+from gesture_node.evaluate import evaluation
+from gesture_node.evaluate import fgd
+from gesture_node.evaluate import metrics
+from gesture_node.evaluate import speech_eval
 from model_fixtures import make_model, tiny_model  # noqa: F401
 
 SR = features.SAMPLE_RATE
@@ -115,14 +115,14 @@ def encoder(tmp_path_factory):
 def parse(argv):
     """Parse ``gesture evaluate`` arguments as the CLI does."""
     parser = argparse.ArgumentParser(prog='gesture evaluate')
-    evaluate.add_arguments(parser)
+    evaluation.add_arguments(parser)
     return parser.parse_args(argv)
 
 
 def test_table_rows_and_reference_values(tiny_model, eval_data, tmp_path):  # noqa: F811
     baseline = make_model(tmp_path, name='other', seed=1)
-    report = evaluate.evaluate(tiny_model, eval_data, [baseline], fgd_encoder=None,
-                               progress=False)
+    report = evaluation.evaluate(tiny_model, eval_data, [baseline], fgd_encoder=None,
+                                 progress=False)
     rows = report['rows']
     assert list(rows) == ['ground truth', 'tiny', 'other', 'mean pose', 'wrong audio']
     gt = rows['ground truth']
@@ -142,15 +142,15 @@ def test_table_rows_and_reference_values(tiny_model, eval_data, tmp_path):  # no
         assert rows[name]['body_l1'] > 0 and rows[name]['fgd'] is None
     assert report['frames'] == 2 * features.num_frames(12 * SR)
     assert any('FGD skipped: no encoder' in n for n in report['notes'])
-    text = evaluate.format_table(report)
+    text = evaluation.format_table(report)
     assert 'ground truth' in text and 'FGD skipped: no encoder' in text
     assert len({len(line) for line in text.splitlines()[:6]}) == 1   # aligned columns
 
 
 def test_one_clip_wrong_audio_is_a_half_cyclic_shift(eval_data, tmp_path):
     shutil.copy(os.path.join(eval_data, 'clip_0.npz'), tmp_path / 'only.npz')
-    (clip,) = evaluate.load_eval_clips(str(tmp_path))
-    (shifted,) = evaluate.wrong_audio_sequences([clip])
+    (clip,) = evaluation.load_eval_clips(str(tmp_path))
+    (shifted,) = evaluation.wrong_audio_sequences([clip])
     t = len(clip.sequence)
     assert np.array_equal(shifted.body, np.roll(clip.sequence.body, -(t // 2), axis=0))
 
@@ -158,8 +158,8 @@ def test_one_clip_wrong_audio_is_a_half_cyclic_shift(eval_data, tmp_path):
 def test_cli_prints_the_table_and_writes_json(tiny_model, eval_data, tmp_path,  # noqa: F811
                                               capsys, encoder):
     out = tmp_path / 'report.json'
-    evaluate.main(parse([tiny_model, eval_data, '--json', str(out),
-                         '--fgd-encoder', encoder[0]]))
+    evaluation.main(parse([tiny_model, eval_data, '--json', str(out),
+                           '--fgd-encoder', encoder[0]]))
     captured = capsys.readouterr()
     assert 'ground truth' in captured.out and 'FGD' in captured.out
     assert 'clip_1' in captured.err                     # progress per clip on stderr
@@ -175,11 +175,11 @@ def test_cli_trains_an_encoder_and_evaluates_with_it(
     train = functools.partial(fgd.train_fgd_encoder, steps=3, progress=False)  # a short run
     monkeypatch.setattr(fgd, 'train_fgd_encoder', train)
     out = tmp_path / 'enc.onnx'
-    evaluate.main(parse(['--train-fgd-encoder', eval_data, '--fgd-encoder-out', str(out)]))
+    evaluation.main(parse(['--train-fgd-encoder', eval_data, '--fgd-encoder-out', str(out)]))
     assert out.is_file() and (tmp_path / 'enc.json').is_file()
     report = tmp_path / 'r.json'
-    evaluate.main(parse([tiny_model, eval_data, '--train-fgd-encoder', eval_data,
-                         '--fgd-encoder-out', str(out), '--json', str(report)]))
+    evaluation.main(parse([tiny_model, eval_data, '--train-fgd-encoder', eval_data,
+                           '--fgd-encoder-out', str(out), '--json', str(report)]))
     assert json.loads(report.read_text())['fgd_encoder'] == str(out)
 
 
@@ -194,7 +194,7 @@ def test_fgd_encoder_card_and_licence_policy(encoder):
 
 def test_fgd_is_zero_for_the_same_motion_and_grows_with_a_shift(encoder, eval_data):
     model = fgd.FGDEncoder.load(encoder[0])
-    seqs = [evaluate.load_eval_clip(os.path.join(eval_data, f'clip_{i}.npz')).sequence
+    seqs = [evaluation.load_eval_clip(os.path.join(eval_data, f'clip_{i}.npz')).sequence
             for i in range(2)]
     real = model.features(np.concatenate([fgd.motion_windows(s, 4) for s in seqs]))
     assert real.shape[1] == fgd.FEATURE_DIM
@@ -236,9 +236,9 @@ def test_shippable_licences():
 
 def test_sync_test_learns_audio_locked_motion(eval_data, tmp_path):
     train = write_clips(tmp_path / 'train', 4, seconds=20.0, seed=200)
-    train_clips = [c.decoder_arrays(c.sequence) for c in evaluate.load_eval_clips(train)]
-    held = [c.decoder_arrays(c.sequence) for c in evaluate.load_eval_clips(eval_data)]
-    from gesture_node import sync_test
+    train_clips = [c.decoder_arrays(c.sequence) for c in evaluation.load_eval_clips(train)]
+    held = [c.decoder_arrays(c.sequence) for c in evaluation.load_eval_clips(eval_data)]
+    from gesture_node.evaluate import sync_test
     results, classifiers = sync_test.sync_experiment(train_clips, held, windows=(32,),
                                                      steps=150)
     assert results[32]['pairs'] > 50 and results[32]['accuracy'] > 0.75
@@ -251,12 +251,12 @@ def test_sync_test_learns_audio_locked_motion(eval_data, tmp_path):
 
 def test_sync_columns_in_the_table(tiny_model, eval_data, tmp_path):  # noqa: F811
     train = write_clips(tmp_path / 'train', 2, seconds=10.0, seed=300)
-    report = evaluate.evaluate(tiny_model, eval_data, fgd_encoder=None, sync_train=train,
-                               sync_steps=5, progress=False)
+    report = evaluation.evaluate(tiny_model, eval_data, fgd_encoder=None, sync_train=train,
+                                 sync_steps=5, progress=False)
     assert set(report['sync_test']['results']) == {'16', '32', '64'}
     for row in report['rows'].values():
         assert all(0.0 <= row[f'sync_{w}'] <= 1.0 for w in (16, 32, 64))
-    assert 'sync64' in evaluate.format_table(report)
+    assert 'sync64' in evaluation.format_table(report)
 
 
 @pytest.mark.parametrize('argv, message', [
@@ -271,7 +271,7 @@ def test_bad_input_is_one_clear_error(tiny_model, eval_data, tmp_path,  # noqa: 
     names = {'model': tiny_model, 'data': eval_data, 'empty': str(tmp_path / 'empty'),
              'missing': str(tmp_path / 'missing')}
     with pytest.raises(GestureError, match=message):
-        evaluate.main(parse([a.format(**names) for a in argv]))
+        evaluation.main(parse([a.format(**names) for a in argv]))
 
 
 def test_model_card_mismatch_is_refused(tiny_model, eval_data, tmp_path):  # noqa: F811
@@ -282,7 +282,7 @@ def test_model_card_mismatch_is_refused(tiny_model, eval_data, tmp_path):  # noq
     card['frame_layout']['body_joints'] = card['frame_layout']['body_joints'][::-1]
     (tmp_path / 'm.json').write_text(json.dumps(card))
     with pytest.raises(GestureError, match='frame layout differs'):
-        evaluate.evaluate(str(model), eval_data, fgd_encoder=None, progress=False)
+        evaluation.evaluate(str(model), eval_data, fgd_encoder=None, progress=False)
 
 
 def test_misaligned_clip_is_refused(tmp_path):
@@ -290,14 +290,14 @@ def test_misaligned_clip_is_refused(tmp_path):
     clip.audio = clip.audio[:SR * 3]
     clips.save_clip(str(tmp_path / 'bad.npz'), clip)
     with pytest.raises(GestureError, match='not aligned'):
-        evaluate.load_eval_clips(str(tmp_path))
+        evaluation.load_eval_clips(str(tmp_path))
 
 
 def test_beat2_ground_truth_row(tiny_model, tmp_path):  # noqa: F811
     take = shared_file('beat2/2_scott_0_1_1.npz')
-    from gesture_node.importers import beat2
+    from gesture_node.data.importers import beat2
     beat2.import_beat2(str(take), out_dir=str(tmp_path), split_last=0)
-    report = evaluate.evaluate(tiny_model, str(tmp_path), fgd_encoder=None, progress=False)
+    report = evaluation.evaluate(tiny_model, str(tmp_path), fgd_encoder=None, progress=False)
     gt = report['rows']['ground truth']
     assert gt['bone_error_max'] < 1e-4                 # canonical bone lengths on import
     assert 0.15 < gt['jaw_r_loudness'] < 0.45          # known from the data: about 0.3
@@ -324,10 +324,10 @@ def test_several_datasets_get_one_table_each(tiny_model, eval_data, face_only_da
     for suffix in ('.onnx', '.json'):
         shutil.copy(tiny_model[:-5] + suffix, tmp_path / f'm{suffix}')
     model, out = str(tmp_path / 'm.onnx'), tmp_path / 'report.json'
-    evaluate.main(parse([model, eval_data, face_only_data, '--fgd-encoder', 'none', '--json',
-                         str(out), '--record-in-card', 'test']))
+    evaluation.main(parse([model, eval_data, face_only_data, '--fgd-encoder', 'none', '--json',
+                           str(out), '--record-in-card', 'test']))
     printed = capsys.readouterr().out
-    labels = evaluate.dataset_labels([eval_data, face_only_data])
+    labels = evaluation.dataset_labels([eval_data, face_only_data])
     assert printed.count('ground truth') == 2 and f'== {labels[1]}: {face_only_data}' in printed
     report = json.loads(out.read_text())
     first, second = report['datasets']
@@ -340,7 +340,7 @@ def test_several_datasets_get_one_table_each(tiny_model, eval_data, face_only_da
     rows = second['rows']
     assert rows['tiny']['jaw_r_loudness'] is not None and rows['tiny']['l1div'] > 0
     assert rows['ground truth']['body_l1'] is None and rows['ground truth']['face_l2'] == 0.0
-    for key in evaluate.BODY_FREE:       # the arms of these clips are not real motion
+    for key in evaluation.BODY_FREE:       # the arms of these clips are not real motion
         assert rows['ground truth'][key] is None and rows['wrong audio'][key] is None
     assert rows['ground truth']['jaw_r_gt'] == pytest.approx(1.0)
     assert any('3 of 3 clip(s) without tracked arms' in n for n in second['notes'])
@@ -350,15 +350,15 @@ def test_several_datasets_get_one_table_each(tiny_model, eval_data, face_only_da
 def test_one_dataset_keeps_the_single_report_format(tiny_model, face_only_data,  # noqa: F811
                                                     tmp_path):
     out = tmp_path / 'one.json'
-    evaluate.main(parse([tiny_model, face_only_data, '--fgd-encoder', 'none', '--json',
-                         str(out)]))
+    evaluation.main(parse([tiny_model, face_only_data, '--fgd-encoder', 'none', '--json',
+                           str(out)]))
     report = json.loads(out.read_text())
     assert 'datasets' not in report and report['data'] == face_only_data
 
 
 def test_dataset_labels_are_folder_names_made_unique():
-    assert evaluate.dataset_labels(['a/oliver', 'b/grid/']) == ['oliver', 'grid']
-    assert evaluate.dataset_labels(['a/heldout', 'b/heldout']) == ['heldout-1', 'heldout-2']
+    assert evaluation.dataset_labels(['a/oliver', 'b/grid/']) == ['oliver', 'grid']
+    assert evaluation.dataset_labels(['a/heldout', 'b/heldout']) == ['heldout-1', 'heldout-2']
 
 
 def write_speech(folder, count, seconds=8.0, seed=200):
@@ -374,18 +374,18 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
                                                             tmp_path, capsys):
     speech = write_speech(tmp_path / 'speech', 3)
     out = tmp_path / 'report.json'
-    evaluate.main(parse([tiny_model, eval_data, '--speech', speech, '--fgd-encoder', 'none',
-                         '--json', str(out)]))
+    evaluation.main(parse([tiny_model, eval_data, '--speech', speech, '--fgd-encoder', 'none',
+                           '--json', str(out)]))
     printed = capsys.readouterr().out
     assert '== real speech without motion' in printed and 'BC 95 % CI' in printed
     report = json.loads(out.read_text())['speech']
     assert report['files'] == ['speech_0', 'speech_1', 'speech_2']
     assert abs(report['seconds'] - 24.0) < 0.2
     rows = report['rows']
-    assert list(rows) == ['tiny', evaluate.MEAN_POSE, evaluate.WRONG_AUDIO]
-    still = rows[evaluate.MEAN_POSE]
+    assert list(rows) == ['tiny', evaluation.MEAN_POSE, evaluation.WRONG_AUDIO]
+    still = rows[evaluation.MEAN_POSE]
     assert still['bc'] is None and still['motion_beats'] == 0 and still['arm_speed'] == 0.0
-    wrong = rows[evaluate.WRONG_AUDIO]           # the eval clips' real, moving motion
+    wrong = rows[evaluation.WRONG_AUDIO]           # the eval clips' real, moving motion
     assert wrong['motion_beats'] > 10 and wrong['arm_speed'] > 0.05
     low, high = wrong['bc_ci']
     assert low <= wrong['bc'] <= high and high - low < 0.5
@@ -395,7 +395,7 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
 
 
 def test_speech_wrong_audio_motion_is_the_real_motion_cut_in_turn(eval_data):
-    real = [c.sequence for c in evaluate.load_eval_clips(eval_data)]
+    real = [c.sequence for c in evaluation.load_eval_clips(eval_data)]
     total = sum(len(s) for s in real)
     pieces = speech_eval.wrong_audio_motion(real, [50, total, 7])
     joined = np.concatenate([s.body for s in real])

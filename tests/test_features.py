@@ -26,13 +26,13 @@ import scipy.fft
 from scipy.signal import get_window
 
 from conftest import shared_file
-from gesture_node import features
-from gesture_node.audio import load_audio
-from gesture_node.errors import GestureError
-from gesture_node.features import (
+from gesture_node.audio import features
+from gesture_node.audio.features import (
     compute_stats, FEATURE_DIM, FeatureNormalizer, frame_centres, mfcc, num_frames,
     SAMPLE_RATE, static_features, StreamingMFCC, WINDOW,
 )
+from gesture_node.audio.io import load_audio
+from gesture_node.errors import GestureError
 from gesture_node.frames import FPS
 
 LJ_CLIPS = ('LJ001-0001.wav', 'LJ001-0009.wav', 'LJ001-0010.wav')

@@ -18,7 +18,8 @@
 import numpy as np
 import pytest
 
-from gesture_node import clips, frames, skeleton
+from gesture_node import frames, skeleton
+from gesture_node.data import clips
 from gesture_node.errors import GestureError
 
 

@@ -39,15 +39,15 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from conftest import shared_file
-from gesture_node import audio
-from gesture_node import features
 from gesture_node import frames
 from gesture_node import generate
-from gesture_node import runtime
 from gesture_node import skeleton
+from gesture_node.audio import features
+from gesture_node.audio import io
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros import messages
-from gesture_node.ros.gesture_node import GestureNode
+from gesture_node.ros.nodes.gesture import GestureNode
 from model_fixtures import tiny_model  # noqa: F401
 
 T0 = 1000.0          # audio time of the first row (far in the past of the system clock)
@@ -66,7 +66,7 @@ def speech(tmp_path_factory):
         t = np.arange(int(features.SAMPLE_RATE * 4.0)) / features.SAMPLE_RATE
         voiced = 0.3 * np.sin(2 * np.pi * 170 * t * (1 + 0.1 * np.sin(4 * t)))
         soundfile.write(path, voiced * (np.sin(2 * np.pi * 1.1 * t) > -0.3), 16000)
-    samples, _ = audio.load_audio(path, target_rate=features.SAMPLE_RATE)
+    samples, _ = io.load_audio(path, target_rate=features.SAMPLE_RATE)
     return path, samples, features.mfcc(samples)
 
 
@@ -303,7 +303,7 @@ def test_missing_model(ros_context, tmp_path):
         GestureNode(context=ros_context,
                     parameter_overrides=[Parameter('model', value=str(tmp_path / 'nope.onnx'))])
     result = subprocess.run(
-        [sys.executable, '-m', 'gesture_node.ros.gesture_node', '--ros-args', '-p',
+        [sys.executable, '-m', 'gesture_node.ros.nodes.gesture', '--ros-args', '-p',
          f'model:={tmp_path / "nope.onnx"}'], capture_output=True, text=True, timeout=120)
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()

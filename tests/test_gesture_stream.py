@@ -20,15 +20,15 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from gesture_node import audio
-from gesture_node import features
 from gesture_node import frames
 from gesture_node import generate
-from gesture_node import runtime
 from gesture_node import skeleton
-from gesture_node import streaming
+from gesture_node.audio import features
+from gesture_node.audio import io
 from gesture_node.errors import GestureError
-from gesture_node.gesture_stream import GestureStream, smoothstep
+from gesture_node.model import runtime
+from gesture_node.stream import streamer
+from gesture_node.stream.gesture_stream import GestureStream, smoothstep
 from model_fixtures import tiny_model  # noqa: F401
 
 T0 = 1000.0   # audio time of the first row
@@ -44,12 +44,12 @@ def speech_mfcc():
     """MFCC of a real speech clip when available, else of a synthetic voiced signal."""
     try:
         path = shared_file('speech/lj/LJ001-0009.wav')
-        samples, _ = audio.load_audio(path, target_rate=features.SAMPLE_RATE)
+        samples, _ = io.load_audio(path, target_rate=features.SAMPLE_RATE)
     except pytest.skip.Exception:
         t = np.arange(int(features.SAMPLE_RATE * 12.0)) / features.SAMPLE_RATE   # >= 150 frames
         envelope = (np.sin(2 * np.pi * 1.3 * t) > -0.2).astype(float)
         samples = (0.3 * np.sin(2 * np.pi * 180 * t * (1 + 0.1 * np.sin(5 * t))) * envelope)
-        samples = audio.normalize_loudness(samples.astype(np.float32), features.SAMPLE_RATE)
+        samples = io.normalize_loudness(samples.astype(np.float32), features.SAMPLE_RATE)
     return features.mfcc(samples)
 
 
@@ -91,9 +91,9 @@ def test_scheduled_equals_offline_for_any_blocks(model, speech_mfcc):
 
 
 def test_live_equals_generate_streaming(model, speech_mfcc):
-    reference, _ = streaming.stream_features(
+    reference, _ = streamer.stream_features(
         model, speech_mfcc, block_frames=1,
-        lookahead_frames=streaming.lookahead_frames_from_ms(300), smoothing_mode='causal')
+        lookahead_frames=streamer.lookahead_frames_from_ms(300), smoothing_mode='causal')
     for sizes in ([1], [4], [15, 1, 2]):
         stream = GestureStream(model, mode='live', lookahead_ms=300)
         assert not stream.exact and stream.smoothing_mode == 'causal'

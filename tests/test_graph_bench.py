@@ -31,7 +31,7 @@ import yaml
 
 from conftest import shared_file
 from gesture_node import frames
-from gesture_node import graph_bench
+from gesture_node.bench import ros_graph
 from gesture_node.errors import GestureError
 
 SECONDS = 8.0
@@ -43,39 +43,39 @@ def grid(n, start=100.0, skip=()):
 
 
 def test_frame_accounting_counts_missing_frames_on_any_topic():
-    assert graph_bench.frame_accounting({'a': grid(30), 'b': grid(30)}) == (30, 30)
-    assert graph_bench.frame_accounting({'a': grid(30, skip=(5, 6)), 'b': grid(30)}) == (30, 28)
-    assert graph_bench.frame_accounting({'a': grid(30, skip=(5,)),
-                                         'b': grid(30, skip=(5, 9))}) == (30, 28)
+    assert ros_graph.frame_accounting({'a': grid(30), 'b': grid(30)}) == (30, 30)
+    assert ros_graph.frame_accounting({'a': grid(30, skip=(5, 6)), 'b': grid(30)}) == (30, 28)
+    assert ros_graph.frame_accounting({'a': grid(30, skip=(5,)),
+                                       'b': grid(30, skip=(5, 9))}) == (30, 28)
     # a topic that matched later (discovery) or stopped earlier: only the common span counts
-    assert graph_bench.frame_accounting({'a': grid(30), 'b': grid(30)[4:-3]}) == (23, 23)
+    assert ros_graph.frame_accounting({'a': grid(30), 'b': grid(30)[4:-3]}) == (23, 23)
     # a frame that came twice counts once; stamps a few samples off the grid still match
     jitter = np.array(grid(30)) + np.tile([0.0, 2e-4, -3e-4], 10)
-    assert graph_bench.frame_accounting({'a': grid(30) + grid(30)[:3], 'b': jitter}) == (30, 30)
-    assert graph_bench.frame_accounting({'a': grid(30), 'b': []}) == (0, 0)
+    assert ros_graph.frame_accounting({'a': grid(30) + grid(30)[:3], 'b': jitter}) == (30, 30)
+    assert ros_graph.frame_accounting({'a': grid(30), 'b': []}) == (0, 0)
 
 
 def test_process_cpu_seconds_follows_this_process():
-    before = graph_bench.process_cpu_seconds(os.getpid())
+    before = ros_graph.process_cpu_seconds(os.getpid())
     deadline = time.process_time() + 0.3
     while time.process_time() < deadline:
         pass
-    assert graph_bench.process_cpu_seconds(os.getpid()) - before >= 0.2
+    assert ros_graph.process_cpu_seconds(os.getpid()) - before >= 0.2
     with pytest.raises(GestureError, match='cannot read the CPU time'):
-        graph_bench.process_cpu_seconds(2 ** 31 - 1)
+        ros_graph.process_cpu_seconds(2 ** 31 - 1)
 
 
 def test_live_keys_are_none_with_a_reason_without_pulseaudio(tmp_path, monkeypatch):
     monkeypatch.setenv('PATH', str(tmp_path))     # no pulseaudio, pactl, paplay
-    result = graph_bench._live(None, {}, 'model.onnx', tmp_path / 'speech.wav', 1.0, tmp_path)
+    result = ros_graph._live(None, {}, 'model.onnx', tmp_path / 'speech.wav', 1.0, tmp_path)
     assert 'PulseAudio is not available' in result['live_reason']
-    assert set(result) == set(graph_bench.LIVE_KEYS) | {'live_reason'}
-    assert all(result[k] is None for k in graph_bench.LIVE_KEYS)
+    assert set(result) == set(ros_graph.LIVE_KEYS) | {'live_reason'}
+    assert all(result[k] is None for k in ros_graph.LIVE_KEYS)
 
 
 def test_bad_seconds():
     with pytest.raises(GestureError, match='seconds must be > 0'):
-        graph_bench.run_graph_bench(seconds=0)
+        ros_graph.run_graph_bench(seconds=0)
 
 
 @pytest.fixture(scope='module')
@@ -84,13 +84,13 @@ def result():
         speech = shared_file('speech/lj/LJ001-0174.wav')
     except pytest.skip.Exception:
         speech = None       # espeak-ng, else a speech-like signal
-    return graph_bench.run_graph_bench(quick=True, speech=speech, seconds=SECONDS)
+    return ros_graph.run_graph_bench(quick=True, speech=speech, seconds=SECONDS)
 
 
 def test_quick_run_returns_flat_json_with_every_key(result):
     assert json.loads(json.dumps(result)) == result
     assert not any(isinstance(v, (dict, list)) for v in result.values())
-    for key in (*graph_bench.TARGETS, *graph_bench.LIVE_KEYS, 'live_reason',
+    for key in (*ros_graph.TARGETS, *ros_graph.LIVE_KEYS, 'live_reason',
                 'scheduled_lead_ms_min', 'scheduled_lead_ms_p50', 'scheduled_frames_expected',
                 'scheduled_dropped_frames', 'frames_expected', 'graph_bench_model'):
         assert key in result, key
@@ -102,7 +102,7 @@ def test_scheduled_frames_come_ahead_of_their_stamps(result):
     # The player sends the MFCC lead_s ahead, the gesture node needs 66 + 5 frames of it: a
     # frame cannot leave earlier than lead_s - 4.73 s before its stamp (its input is not there
     # yet). How much later it leaves, late frames and the 200 ms target depend on the load of
-    # the machine: benchmark figures (graph_bench.TARGETS), not asserted here.
+    # the machine: benchmark figures (ros_graph.TARGETS), not asserted here.
     lead_s = yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text())[
         'audio_player']['ros__parameters']['lead_s']
     earliest_ms = (lead_s - (66 + 5) / frames.FPS) * 1e3
@@ -117,7 +117,7 @@ def test_scheduled_frames_come_ahead_of_their_stamps(result):
 
 def test_live_latency_is_the_lookahead_plus_transport(result):
     if result['live_reason'] is not None:
-        assert all(result[k] is None for k in graph_bench.LIVE_KEYS)
+        assert all(result[k] is None for k in ros_graph.LIVE_KEYS)
         return
     parts = (result['live_lookahead_network_ms'] + result['live_smoothing_delay_ms']
              + result['live_mfcc_window_ms'])

@@ -21,7 +21,7 @@ and Debian bookworm packages only ROS 1's roslaunch. So each launch file runs wi
 modules (injected in sys.modules) that record every DeclareLaunchArgument and Node and check
 what the real constructors of Humble/Jazzy accept: a text default, Node keywords, parameters
 as params-file paths or dicts of plain values, arguments as text. The OpaqueFunction runs with
-the arguments' values, through gesture_node.launch_helpers as ``ros2 launch`` would. Every Node
+the arguments' values, through gesture_node.ros.launch_helpers as ``ros2 launch`` would. Every Node
 must name an executable setup.py installs (or robot_state_publisher / tf2_ros), every params
 file must exist and be installed, every parameter it sets must be declared by that node (its
 PARAMS, which the node really declares: checked by building the nodes with rcl reading the
@@ -45,9 +45,10 @@ import setuptools
 import soundfile
 import yaml
 
-from gesture_node import launch_helpers
-from gesture_node import run
 from gesture_node.errors import GestureError
+from gesture_node.ros import launch_helpers
+from gesture_node.ros import registry
+from gesture_node.ros import run
 from model_fixtures import tiny_model  # noqa: F401
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -207,7 +208,7 @@ def test_launch_file_matches_the_package(path, monkeypatch, console_scripts, ins
     assert recorded.nodes
     executables = {n['executable'] for n in recorded.nodes}
     assert 'robot_state_publisher' in executables and 'gesture_generator' in executables
-    by_executable = {t.executable: (name, t) for name, t in run.NODE_TYPES.items()}
+    by_executable = {t.executable: (name, t) for name, t in registry.NODE_TYPES.items()}
     for node in recorded.nodes:
         package, executable = node['package'], node['executable']
         files, values = params_files_and_values(node)
@@ -288,11 +289,11 @@ def test_docs_list_launch_arguments_and_parameters(monkeypatch):
         for name, default in recorded.arguments.items():
             assert re.search(rf'\| `{name}` \| `{re.escape(default or "")}', body) or (
                 default == '' and f"| `{name}` | `''`" in body), f'{path.name}: {name}'
-    for name, node_type in run.NODE_TYPES.items():
+    for name, node_type in registry.NODE_TYPES.items():
         section = doc.split(f'\n### {name}\n', 1)
         assert len(section) == 2, f'docs/ros_interfaces.md has no section for node {name}'
         body = section[1].split('\n### ', 1)[0]
-        module = importlib.import_module(f'gesture_node.ros.{node_type.module}')
+        module = importlib.import_module(f'gesture_node.ros.nodes.{node_type.module}')
         for p in module.PARAMS:
             assert f'| `{p.name}` |' in body, f'{name}.{p.name} is not documented'
 
@@ -315,7 +316,7 @@ def test_params_are_layered_node_file_graph_config_arguments(path, monkeypatch):
 
 @pytest.mark.parametrize('robot', ['social_robot', 'small_servo_robot'])
 def test_robot_display_follows_the_robot_argument(robot, monkeypatch):
-    from gesture_node.robot_model import RobotModel
+    from gesture_node.robot.urdf_model import RobotModel
     recorded = run_launch_file(REPO / 'launch' / 'sim_mic.launch.py', monkeypatch, robot=robot)
     urdf = (REPO / 'urdf' / f'{robot}.urdf').read_text()
     publisher = next(n for n in recorded.nodes if n['executable'] == 'robot_state_publisher')
@@ -359,7 +360,7 @@ def test_helper_refuses_what_would_break_a_launch(monkeypatch):
 
 def test_helper_imports_neither_launch_nor_rclpy():
     """The core package can import the helper without a ROS install (launch is not on PyPI)."""
-    code = ('import sys; import gesture_node.launch_helpers; '
+    code = ('import sys; import gesture_node.ros.launch_helpers; '
             "print(sorted({m.split('.')[0] for m in sys.modules} & "
             "{'launch', 'launch_ros', 'ament_index_python', 'rclpy'}))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
@@ -367,14 +368,14 @@ def test_helper_imports_neither_launch_nor_rclpy():
     assert out.stdout.strip() == '[]', out.stdout + out.stderr
 
 
-@pytest.mark.parametrize('name', sorted(run.NODE_TYPES))
+@pytest.mark.parametrize('name', sorted(registry.NODE_TYPES))
 def test_node_params_files_hold_the_defaults(name):
     """config/NODE.yaml lists every parameter of the node with its default, typed as declared."""
     path = REPO / 'config' / f'{name}.yaml'
     data = yaml.safe_load(path.read_text())
     assert set(data) == {name}, f'{path.name} should configure the {name} node only'
     block = run.flatten(data[name]['ros__parameters'])
-    module = importlib.import_module(f'gesture_node.ros.{run.NODE_TYPES[name].module}')
+    module = importlib.import_module(f'gesture_node.ros.nodes.{registry.NODE_TYPES[name].module}')
     defaults = {p.name: p.default for p in module.PARAMS}
     assert set(block) == set(defaults), set(block) ^ set(defaults)
     for key, value in block.items():
@@ -404,7 +405,7 @@ def test_graph_configs_are_params_files_for_ros(ros_context, tiny_model, graph, 
     try:
         for name, extra in (('gesture', {'model': tiny_model}), ('retarget', {}),
                             ('sim_robot', {}), ('audio_player', {'file': wav, 'say': "''"})):
-            node_type = run.NODE_TYPES[name]
+            node_type = registry.NODE_TYPES[name]
             node = build(ros_context, node_type, [config / f'{name}.yaml', config / graph],
                          **extra)
             made.append(node)

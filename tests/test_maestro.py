@@ -24,11 +24,11 @@ import serial
 import usb.core
 import usb.util
 
-from gesture_node.emulators.maestro import (EmulatedMaestro, MaestroPty, MaestroUsbBackend,
-                                            SERIAL_OVERRUN)
+from gesture_node.drivers.emulators.maestro import (EmulatedMaestro, MaestroPty, MaestroUsbBackend,
+                                                    SERIAL_OVERRUN)
+from gesture_node.drivers.maestro import (crc7, decode_errors, MaestroChannel, MaestroSerial,
+                                          MaestroUsb)
 from gesture_node.errors import GestureError
-from gesture_node.maestro import (crc7, decode_errors, MaestroChannel, MaestroSerial,
-                                  MaestroUsb)
 
 RAD_PER_US = math.pi / 2 / 1000.0
 

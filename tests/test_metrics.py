@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from gesture_node import frames
-from gesture_node import metrics
 from gesture_node import skeleton
+from gesture_node.evaluate import metrics
 
 SR = 16000
 FPS = frames.FPS

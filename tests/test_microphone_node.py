@@ -41,11 +41,11 @@ from sensor_msgs.msg import Image
 import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
-from gesture_node.audio import load_audio
+from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
-from gesture_node.ros import microphone_node
-from gesture_node.ros.microphone_node import MicrophoneNode
+from gesture_node.ros.nodes import microphone
+from gesture_node.ros.nodes.microphone import MicrophoneNode
 from robot_node_helpers import Collector, DEEP_SENSOR_QOS, DiagnosticsCollector, overrides
 from robot_node_helpers import probe_node, spinning, values, wait_until
 
@@ -204,7 +204,7 @@ def test_parameters_are_validated(ros_context):
 def test_main_exits_nonzero_with_one_line():
     """Bad parameters on the command line: one error line on stderr, exit status 1."""
     proc = subprocess.run(
-        [sys.executable, '-m', 'gesture_node.ros.microphone_node', '--ros-args',
+        [sys.executable, '-m', 'gesture_node.ros.nodes.microphone', '--ros-args',
          '-p', 'sample_rate:=100'], capture_output=True, text=True, timeout=60,
         cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert proc.returncode == 1
@@ -217,4 +217,4 @@ def test_params_file_holds_the_defaults():
     """config/microphone.yaml is a ROS 2 params file with exactly the declared defaults."""
     loaded = yaml.safe_load((REPO / 'config' / 'microphone.yaml').read_text())
     params = loaded['microphone']['ros__parameters']
-    assert params == {p.name: p.default for p in microphone_node.PARAMS}
+    assert params == {p.name: p.default for p in microphone.PARAMS}

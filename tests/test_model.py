@@ -23,12 +23,12 @@ import pytest
 
 torch = pytest.importorskip('torch', reason='torch (the training extra) is not installed')
 
-from gesture_node import card as card_mod  # noqa: E402
-from gesture_node import export  # noqa: E402
 from gesture_node import frames  # noqa: E402
-from gesture_node import model  # noqa: E402
-from gesture_node import runtime  # noqa: E402
 from gesture_node.errors import GestureError  # noqa: E402
+from gesture_node.model import card as card_mod  # noqa: E402
+from gesture_node.model import export  # noqa: E402
+from gesture_node.model import runtime  # noqa: E402
+from gesture_node.model import unet  # noqa: E402
 from model_fixtures import make_model, tiny_config  # noqa: E402
 
 LENGTHS = (1, 7, 8, 9, 63, 64, 1000)
@@ -37,15 +37,15 @@ LENGTHS = (1, 7, 8, 9, 63, 64, 1000)
 @pytest.fixture(scope='module')
 def default_export(tmp_path_factory):
     """Export the default configuration with random weights; return (torch module, path)."""
-    config = model.ModelConfig()
+    config = unet.ModelConfig()
     path = str(tmp_path_factory.mktemp('default') / 'default_random.onnx')
     export.export_random_model(config, path, seed=3)
     return export.random_generator(config, seed=3), path
 
 
 def test_config_round_trips_through_json():
-    config = model.ModelConfig.paper()
-    again = model.ModelConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    config = unet.ModelConfig.paper()
+    again = unet.ModelConfig.from_dict(json.loads(json.dumps(config.to_dict())))
     assert again == config
     assert config.out_dims() == {'face': frames.FACE_DIM, 'body': frames.BODY_DIM,
                                  'hands': frames.HANDS_DIM}
@@ -59,28 +59,28 @@ def test_config_round_trips_through_json():
 ])
 def test_bad_config_is_refused(bad, message):
     with pytest.raises(GestureError, match=message):
-        model.ModelConfig.from_dict({**model.ModelConfig().to_dict(), **bad})
+        unet.ModelConfig.from_dict({**unet.ModelConfig().to_dict(), **bad})
 
 
 def test_pad_to_multiple_pads_zeros_at_the_end_only():
     x = torch.arange(1, 2 * 3 * 9 + 1, dtype=torch.float32).reshape(2, 3, 9)
-    y = model.pad_to_multiple(x, 8)
+    y = unet.pad_to_multiple(x, 8)
     assert y.shape == (2, 3, 16)
     assert torch.equal(y[..., :9], x) and not y[..., 9:].any()
-    assert model.pad_to_multiple(x[..., :8], 8).shape[-1] == 8
+    assert unet.pad_to_multiple(x[..., :8], 8).shape[-1] == 8
 
 
 @pytest.mark.parametrize('t', LENGTHS[:-1])
 def test_generator_output_shapes(t):
-    g = model.Generator(tiny_config()).eval()
+    g = unet.Generator(tiny_config()).eval()
     with torch.no_grad():
         face, body, hands = g(torch.randn(2, 28, t))
     assert face.shape == (2, 52, t) and body.shape == (2, 42, t) and hands.shape == (2, 126, t)
 
 
 def test_flops_per_frame_matches_the_convolutions_actually_run():
-    for config in (model.ModelConfig(), tiny_config(out_kernel=3)):
-        g = model.Generator(config).eval()
+    for config in (unet.ModelConfig(), tiny_config(out_kernel=3)):
+        g = unet.Generator(config).eval()
         counted = []
 
         def hook(module, inputs, output):
@@ -92,22 +92,22 @@ def test_flops_per_frame_matches_the_convolutions_actually_run():
             g(torch.randn(1, config.in_dim, t))
         for h in handles:
             h.remove()
-        assert sum(counted) / t == pytest.approx(model.flops_per_frame(config))
+        assert sum(counted) / t == pytest.approx(unet.flops_per_frame(config))
 
 
 def test_default_is_slim_and_paper_is_wider():
-    default, paper = model.ModelConfig(), model.ModelConfig.paper()
-    assert 1e6 <= model.flops_per_frame(default) <= 3e6
-    assert model.flops_per_frame(paper) > 4 * model.flops_per_frame(default)
-    assert model.count_parameters(model.Generator(paper)) > model.count_parameters(
-        model.Generator(default))
+    default, paper = unet.ModelConfig(), unet.ModelConfig.paper()
+    assert 1e6 <= unet.flops_per_frame(default) <= 3e6
+    assert unet.flops_per_frame(paper) > 4 * unet.flops_per_frame(default)
+    assert unet.count_parameters(unet.Generator(paper)) > unet.count_parameters(
+        unet.Generator(default))
 
 
 def test_receptive_field_analytic_value():
-    assert model.receptive_field(model.ModelConfig()) == 66
-    assert model.receptive_field(tiny_config(out_kernel=3)) == 67
+    assert unet.receptive_field(unet.ModelConfig()) == 66
+    assert unet.receptive_field(tiny_config(out_kernel=3)) == 67
     # Depends on the architecture only, never on the widths.
-    assert model.receptive_field(model.ModelConfig.paper()) == 66
+    assert unet.receptive_field(unet.ModelConfig.paper()) == 66
 
 
 def _linear_twin(config):
@@ -117,7 +117,7 @@ def _linear_twin(config):
     Its input -> output support is exactly the architecture's (nothing cancels or is masked),
     so it shows whether the analytic spans are tight.
     """
-    g = model.Generator(config).eval()
+    g = unet.Generator(config).eval()
     g.encoder.pool = torch.nn.AvgPool2d((1, 2))
     for block in g.modules():
         if isinstance(block, torch.nn.Sequential):
@@ -136,23 +136,23 @@ def test_receptive_field_spans_are_exact(out_kernel):
     x = torch.zeros(1, 28, 400, requires_grad=True)
     out = g(x)
     reach = 0
-    for t in range(128, 128 + model.POOLING_FACTOR):
+    for t in range(128, 128 + unet.POOLING_FACTOR):
         grad, = torch.autograd.grad(sum(o[0, :, t].sum() for o in out), x, retain_graph=True)
         support = (grad[0].abs().sum(0) > 0).nonzero()[:, 0]
-        assert (int(support.min()), int(support.max())) == model.dependency_span(config, t)
+        assert (int(support.min()), int(support.max())) == unet.dependency_span(config, t)
         reach = max(reach, t - int(support.min()), int(support.max()) - t)
-    assert reach == model.receptive_field(config)
+    assert reach == unet.receptive_field(config)
 
 
 @pytest.mark.parametrize('out_kernel', [1, 3])
 def test_receptive_field_holds_for_a_trained_like_network(out_kernel):
     """Random weights, BN in eval mode with non-trivial running statistics."""
     config = tiny_config(out_kernel=out_kernel)
-    r = model.receptive_field(config)
+    r = unet.receptive_field(config)
     g = export.random_generator(config, seed=1)
     n = 4 * r + 40                                   # room for [t - R, t + R] for every phase
     base = torch.randn(1, 28, n)
-    targets = [2 * r - 4 + phase for phase in range(model.POOLING_FACTOR)]
+    targets = [2 * r - 4 + phase for phase in range(unet.POOLING_FACTOR)]
     with torch.no_grad():
         ref = g(base)
         outside = base.repeat(len(targets), 1, 1)
@@ -172,7 +172,7 @@ def test_receptive_field_holds_for_a_trained_like_network(out_kernel):
 def test_aligned_windows_reproduce_the_full_run():
     """What chunked and streamed inference rely on: windows on the pooling grid."""
     config = tiny_config()
-    r, p = model.receptive_field(config), model.POOLING_FACTOR
+    r, p = unet.receptive_field(config), unet.POOLING_FACTOR
     g = export.random_generator(config, seed=2)
     x = torch.randn(1, 28, 400)
     with torch.no_grad():
@@ -188,7 +188,7 @@ def test_aligned_windows_reproduce_the_full_run():
 
 def test_discriminator_logits_and_probability():
     config = tiny_config()
-    d = model.Discriminator(config)
+    d = unet.Discriminator(config)
     mfcc, body, hands = torch.randn(4, 28, 64), torch.randn(4, 42, 64), torch.randn(4, 126, 64)
     logits = d(mfcc, body, hands)
     assert logits.shape == (4,)
@@ -225,7 +225,7 @@ def test_exported_graph_interface(default_export):
     assert [d.dim_value for d in graph.graph.output[2].type.tensor_type.shape.dim][1] == 126
     card, data = card_mod.load_model_files(path)
     assert card['receptive_field'] == 66 and card['pooling_factor'] == 8
-    assert card['model_config'] == model.ModelConfig().to_dict()
+    assert card['model_config'] == unet.ModelConfig().to_dict()
 
 
 def test_generator_loaded_back_from_onnx_computes_the_same(default_export):
@@ -239,7 +239,7 @@ def test_generator_loaded_back_from_onnx_computes_the_same(default_export):
 
 def test_export_restores_training_mode_and_refuses_bad_paths(tmp_path):
     config = tiny_config()
-    g = model.Generator(config).train()
+    g = unet.Generator(config).train()
     input_norm, output_norm = export.plausible_normalization()
     card = export.export_onnx(g, config, tmp_path / 'm.onnx', input_norm, output_norm,
                               training_info={'iterations': 0}, metrics={'l1': 1.0})

@@ -30,13 +30,13 @@ import sys
 import pytest
 
 from gesture_node import blas_threads
-from gesture_node import node_bench
-from gesture_node import run
+from gesture_node.bench import node_processes
 from gesture_node.errors import GestureError
+from gesture_node.ros import registry
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PROBE = ('import json, os, sys\n'
-         'import gesture_node.ros.{module}\n'
+         'import gesture_node.ros.nodes.{module}\n'
          'from threadpoolctl import threadpool_info\n'
          "print(json.dumps({{'env': {{v: os.environ.get(v) for v in sys.argv[1:]}}, "
          "'blas': [i['num_threads'] for i in threadpool_info() "
@@ -51,7 +51,7 @@ def without_thread_variables(**extra):
 
 
 def imported_node(module, env):
-    """Import gesture_node.ros.MODULE in a fresh interpreter; return its env and BLAS threads."""
+    """Import gesture_node.ros.nodes.MODULE in a fresh interpreter: its env and BLAS threads."""
     pytest.importorskip('threadpoolctl')
     out = subprocess.run([sys.executable, '-c', PROBE.format(module=module),
                           *blas_threads.VARIABLES], env=env, cwd=REPO, capture_output=True,
@@ -71,7 +71,7 @@ def test_limit_sets_defaults_keeps_the_users_and_respects_a_loaded_numpy(monkeyp
                        'MKL_NUM_THREADS': '1'}
 
 
-@pytest.mark.parametrize('module', sorted({t.module for t in run.NODE_TYPES.values()}))
+@pytest.mark.parametrize('module', sorted({t.module for t in registry.NODE_TYPES.values()}))
 def test_every_node_module_loads_numpy_with_one_blas_thread(module):
     seen = imported_node(module, without_thread_variables())
     assert seen['env'] == dict.fromkeys(blas_threads.VARIABLES, '1')
@@ -79,29 +79,29 @@ def test_every_node_module_loads_numpy_with_one_blas_thread(module):
 
 
 def test_a_users_thread_count_is_kept():
-    seen = imported_node('microphone_node', without_thread_variables(OPENBLAS_NUM_THREADS='2'))
+    seen = imported_node('microphone', without_thread_variables(OPENBLAS_NUM_THREADS='2'))
     assert seen['env']['OPENBLAS_NUM_THREADS'] == '2' and set(seen['blas']) == {2}
 
 
 def test_console_scripts_are_found_and_a_missing_one_is_one_line():
-    path = node_bench.console_script('gesture_generator')
-    assert os.access(path, os.X_OK) and 'gesture_node.ros.gesture_node' in open(path).read()
+    path = node_processes.console_script('gesture_generator')
+    assert os.access(path, os.X_OK) and 'gesture_node.ros.nodes.gesture' in open(path).read()
     with pytest.raises(GestureError, match='no no_such_node executable in .*colcon build'):
-        node_bench.console_script('no_such_node')
+        node_processes.console_script('no_such_node')
 
 
 def test_node_bench_measures_each_node_in_its_own_process():
     try:
-        result = node_bench.run_node_bench(seconds=4.0)
+        result = node_processes.run_node_bench(seconds=4.0)
     except GestureError as e:
         if 'PulseAudio' in str(e):
             pytest.skip(str(e))
         raise
     print(json.dumps(result, sort_keys=True))
-    for name in node_bench.NODES:
+    for name in node_processes.NODES:
         assert 0.5 < result[f'node_cpu_percent_{name}'] < 100.0, result
     assert result['node_cpu_percent_sum'] == pytest.approx(
-        sum(result[f'node_cpu_percent_{n}'] for n in node_bench.NODES), abs=0.11)
+        sum(result[f'node_cpu_percent_{n}'] for n in node_processes.NODES), abs=0.11)
     assert result['node_frames_expected'] >= 50 and result['node_dropped_frames'] == 0
     assert result['node_lookahead_ms'] > 0
     # The latency is a benchmark figure: the virtual sound card's capture stamps run ahead of

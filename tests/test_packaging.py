@@ -44,10 +44,10 @@ EXEC_DEPENDS = {
 TEST_DEPENDS = {'ament_copyright', 'ament_flake8', 'ament_pep257', 'ament_xmllint',
                 'python3-pytest'}
 NODE_MODULES = {
-    'microphone': 'microphone_node', 'audio_player': 'audio_player_node',
-    'gesture_generator': 'gesture_node', 'retarget': 'retarget_node',
-    'sim_robot': 'sim_robot_node', 'dynamixel_driver': 'dynamixel_driver_node',
-    'servo_controller': 'servo_controller_node'}
+    'microphone': 'microphone', 'audio_player': 'audio_player',
+    'gesture_generator': 'gesture', 'retarget': 'retarget',
+    'sim_robot': 'sim_robot', 'dynamixel_driver': 'dynamixel_driver',
+    'servo_controller': 'servo_controller'}
 PACKAGE_SOURCES = ['setup.py', 'setup.cfg', 'package.xml', 'resource', 'gesture_node', 'launch',
                    'config', 'urdf', 'models']
 PIN = re.compile(r'[A-Za-z0-9][A-Za-z0-9._-]*(\[[a-z0-9,]+\])?==[0-9][0-9A-Za-z.+]*')
@@ -105,12 +105,12 @@ PIP_ONLY = {'torch': ('requirements-train.txt', 'torch'), 'onnx': ('requirements
             'google': ('requirements.txt', 'protobuf'),
             'threadpoolctl': ('requirements.txt', 'threadpoolctl')}
 # exec_depends that no module imports, and the text that shows what uses them.
-NOT_IMPORTED = {'robot_state_publisher': ('gesture_node/launch_helpers.py',
+NOT_IMPORTED = {'robot_state_publisher': ('gesture_node/ros/launch_helpers.py',
                                           "'robot_state_publisher'"),
-                'tf2_ros': ('gesture_node/launch_helpers.py', "'tf2_ros'"),
-                'lifecycle_msgs': ('gesture_node/ros/dynamixel_driver_node.py',
+                'tf2_ros': ('gesture_node/ros/launch_helpers.py', "'tf2_ros'"),
+                'lifecycle_msgs': ('gesture_node/ros/nodes/dynamixel_driver.py',
                                    'rclpy.lifecycle'),
-                'ffmpeg': ('gesture_node/audio.py', "'ffmpeg'")}
+                'ffmpeg': ('gesture_node/audio/io.py', "'ffmpeg'")}
 
 
 def third_party_imports():
@@ -197,11 +197,11 @@ def test_fastdds_profile_is_package_data(distribution):
 
 
 def test_console_scripts_name_the_cli_and_every_node(distribution):
-    """`gesture` is the CLI; each node script points at its gesture_node.ros module's main."""
+    """`gesture` is the CLI; each node script points at its node module's main."""
     scripts = dict(entry.replace(' ', '').split('=')
                    for entry in distribution.entry_points['console_scripts'])
     assert scripts.pop('gesture') == 'gesture_node.cli:main'
-    assert scripts == {name: f'gesture_node.ros.{module}:main'
+    assert scripts == {name: f'gesture_node.ros.nodes.{module}:main'
                        for name, module in NODE_MODULES.items()}
 
 
@@ -256,7 +256,8 @@ def test_wheel_ships_the_profile_and_share_files(tmp_path):
     assert not [name for name in names if name.startswith('tests/')]
     found = subprocess.run(
         [sys.executable, '-S', '-c',
-         'from gesture_node.rosenv import loopback_profile_path; print(loopback_profile_path())'],
+         'from gesture_node.ros.environment import loopback_profile_path; '
+         'print(loopback_profile_path())'],
         env={**os.environ, 'PYTHONPATH': str(tmp_path / 'unpacked')}, cwd=tmp_path,
         capture_output=True, text=True, check=True, timeout=60).stdout.strip()
     assert found == str(tmp_path / 'unpacked' / 'gesture_node' / 'share' / 'fastdds_loopback.xml')

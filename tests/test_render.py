@@ -30,11 +30,11 @@ from PIL import Image
 import pytest
 
 from gesture_node import frames
-from gesture_node import render
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
-from gesture_node.render_robot import resolve_robot
-from gesture_node.render_robot import robot_commands
+from gesture_node.render import scene
+from gesture_node.render.robot import resolve_robot
+from gesture_node.render.robot import robot_commands
 
 SMALL = (640, 360)
 HAS_FFMPEG = shutil.which('ffmpeg') is not None and shutil.which('ffprobe') is not None
@@ -76,7 +76,7 @@ def raised_left_arm(n_frames, rest_frames=1):
 def test_rest_still_puts_the_character_in_the_middle(tmp_path):
     seq = skeleton.rest_sequence(2)
     path = tmp_path / 'rest.png'
-    image = render.render_still(seq, 0.0, str(path), size=SMALL)
+    image = scene.render_still(seq, 0.0, str(path), size=SMALL)
     assert Image.open(path).size == SMALL and np.array_equal(np.asarray(Image.open(path)),
                                                              np.asarray(image))
     mask = body_mask(image)
@@ -85,7 +85,7 @@ def test_rest_still_puts_the_character_in_the_middle(tmp_path):
     assert 0.4 < xs.mean() / SMALL[0] < 0.6 and 0.25 < ys.mean() / SMALL[1] < 0.65
     assert xs.min() > 0 and ys.min() > 0 and xs.max() < SMALL[0] - 1 and ys.max() < SMALL[1] - 1
     # seen from the front-left, still balanced about the neck within tolerance
-    renderer = render.Renderer(seq, size=SMALL)
+    renderer = scene.Renderer(seq, size=SMALL)
     axis = pixel(renderer, seq.body[0, frames.BODY['neck']])[0]
     left, right = np.count_nonzero(xs < axis), np.count_nonzero(xs >= axis)
     assert 0.75 < left / right < 1.33
@@ -97,7 +97,7 @@ def test_rest_still_puts_the_character_in_the_middle(tmp_path):
 
 def test_frontal_rest_pose_is_mirror_symmetric():
     seq = skeleton.rest_sequence(1)
-    renderer = render.Renderer(seq, size=SMALL, azimuth_deg=0.0)
+    renderer = scene.Renderer(seq, size=SMALL, azimuth_deg=0.0)
     mask = body_mask(renderer.frame(0))
     axis = pixel(renderer, seq.body[0, frames.BODY['neck']])[0]
     ys, xs = np.nonzero(mask)
@@ -114,11 +114,11 @@ def face_change(weights, size=SMALL, head_rotation=(0.0, 0.0, 0.0)):
     seq.head_rotation[:] = head_rotation
     for name, value in weights.items():
         seq.face[1, frames.FACE[name]] = value
-    renderer = render.Renderer(seq, size=size)
+    renderer = scene.Renderer(seq, size=size)
     before, after = (np.asarray(renderer.frame(k)).astype(int) for k in (0, 2))
     changed = np.abs(after - before).sum(axis=-1) > 30
     center = pixel(renderer, seq.body[0, frames.BODY['head_center']])
-    radius = renderer.camera.focal * render.HEAD_RADII[2] / renderer.camera.to_camera(
+    radius = renderer.camera.focal * scene.HEAD_RADII[2] / renderer.camera.to_camera(
         seq.body[0, frames.BODY['head_center']] + renderer.offset)[2]
     return changed, before, after, center, radius
 
@@ -161,11 +161,11 @@ def test_turned_away_head_hides_the_face():
 
 def test_resample_doubles_15_fps_by_interpolation():
     seq = raised_left_arm(5, rest_frames=2)
-    out = render.resample(seq, 30)
+    out = scene.resample(seq, 30)
     assert len(out) == 10 and out.fps == 30
     np.testing.assert_allclose(out.body[::2], seq.body, atol=1e-6)
     np.testing.assert_allclose(out.body[3], 0.5 * (seq.body[1] + seq.body[2]), atol=1e-6)
-    assert len(render.resample(seq.frames_between(0, 1), 30)) == 2
+    assert len(scene.resample(seq.frames_between(0, 1), 30)) == 2
 
 
 def test_robot_follows_the_arm_within_its_velocity_limit():
@@ -185,10 +185,10 @@ def test_robot_follows_the_arm_within_its_velocity_limit():
 
 def test_robot_renders_beside_the_character(tmp_path):
     seq = raised_left_arm(45)
-    image = render.render_still(seq, 0.0, str(tmp_path / 'a.png'), size=SMALL,
-                                robot='urdf/social_robot.urdf')
-    later = render.render_still(seq, 1.4, str(tmp_path / 'b.png'), size=SMALL,
-                                robot='urdf/social_robot.urdf')
+    image = scene.render_still(seq, 0.0, str(tmp_path / 'a.png'), size=SMALL,
+                               robot='urdf/social_robot.urdf')
+    later = scene.render_still(seq, 1.4, str(tmp_path / 'b.png'), size=SMALL,
+                               robot='urdf/social_robot.urdf')
     a = np.asarray(image).astype(int)
     ys, xs = np.nonzero(body_mask(image))
     dark = a.max(axis=-1) < 60                          # the robot's black stand
@@ -199,17 +199,17 @@ def test_robot_renders_beside_the_character(tmp_path):
 
 
 def test_robot_faces_point_outwards_and_only_front_faces_are_drawn():
-    from gesture_node.render_robot import Shape
+    from gesture_node.render.robot import Shape
     pose = np.eye(4)
     pose[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     pose[:3, 3] = (0.1, 0.2, 0.3)
-    camera = render.Camera((3.0, 1.0, 1.0), (0.0, 0.0, 0.0))
+    camera = scene.Camera((3.0, 1.0, 1.0), (0.0, 0.0, 0.0))
     for shape in (Shape('box', pose, (0.1, 0.2, 0.3), (0.5, 0.5, 0.5)),
                   Shape('cylinder', pose, (0.05, 0.4), (0.5, 0.5, 0.5))):
         faces, normals = shape.facets()
         centers = np.array([f.mean(axis=0) for f in faces])
         assert np.all(np.einsum('ij,ij->i', normals, centers - pose[:3, 3]) > 0)
-        (solid,) = render._robot_solids(camera, [shape])
+        (solid,) = scene._robot_solids(camera, [shape])
         drawn = solid[1]
         assert 0 < len(drawn) < len(faces)
         for _, points, _, _ in drawn:
@@ -241,7 +241,7 @@ def test_urdf_without_geometry_is_drawn_as_capsules(tmp_path):
         'left_shoulder_pitch\n    max_acceleration: 10.0\n')
     seq = raised_left_arm(45)
     jm = resolve_robot(str(tmp_path / 'sticks.urdf'), str(tmp_path / 'sticks.yaml'))
-    renderer = render.Renderer(seq, size=SMALL, joint_map=jm)
+    renderer = scene.Renderer(seq, size=SMALL, joint_map=jm)
     shapes = renderer.robot.shapes(0)
     assert {s.kind for s in shapes} == {'capsule'} and len(shapes) == 2
     rest, raised = (np.asarray(renderer.frame(k)).astype(int) for k in (0, len(renderer) - 1))
@@ -263,7 +263,7 @@ def test_a_urdf_without_a_bundled_joint_map_needs_one(tmp_path):
 
 def parse(argv):
     parser = argparse.ArgumentParser()
-    render.add_arguments(parser)
+    scene.add_arguments(parser)
     return parser.parse_args(argv)
 
 
@@ -282,7 +282,7 @@ def test_video_has_30_fps_frames_and_the_npz_audio(tmp_path):
     seq.save(str(tmp_path / 'seq.npz'), audio=(0.3 * np.sin(2 * np.pi * 220 * t)).astype(
         np.float32), sample_rate=np.int32(rate))
     out = tmp_path / 'out' / 'clip.mp4'
-    render.main(parse([str(tmp_path / 'seq.npz'), '-o', str(out), '--size', '320x180']))
+    scene.main(parse([str(tmp_path / 'seq.npz'), '-o', str(out), '--size', '320x180']))
     info = ffprobe(out)
     video = [s for s in info['streams'] if s['codec_type'] == 'video']
     sound = [s for s in info['streams'] if s['codec_type'] == 'audio']
@@ -298,12 +298,12 @@ def test_video_has_30_fps_frames_and_the_npz_audio(tmp_path):
 
 @needs_ffmpeg
 def test_audio_file_close_in_length_is_padded_with_a_warning(tmp_path, capsys):
-    from gesture_node.audio import write_wav
+    from gesture_node.audio.io import write_wav
     skeleton.rest_sequence(15).save(str(tmp_path / 'seq.npz'))
     write_wav(str(tmp_path / 'speech.wav'), np.zeros(int(0.7 * 16000)), 16000)
     out = tmp_path / 'clip.mp4'
-    render.main(parse([str(tmp_path / 'seq.npz'), '--audio', str(tmp_path / 'speech.wav'),
-                       '--robot', 'social_robot', '-o', str(out), '--size', '320x180']))
+    scene.main(parse([str(tmp_path / 'seq.npz'), '--audio', str(tmp_path / 'speech.wav'),
+                      '--robot', 'social_robot', '-o', str(out), '--size', '320x180']))
     assert 'padded' in capsys.readouterr().err
     info = ffprobe(out)
     sound = [s for s in info['streams'] if s['codec_type'] == 'audio']
@@ -314,14 +314,14 @@ def test_audio_file_close_in_length_is_padded_with_a_warning(tmp_path, capsys):
 
 def test_match_audio_pads_trims_and_refuses(capsys):
     rate = 1000
-    assert len(render.match_audio(np.ones(1200), rate, 1.0, 'x')) == 1000
+    assert len(scene.match_audio(np.ones(1200), rate, 1.0, 'x')) == 1000
     assert 'trimmed' in capsys.readouterr().err
-    padded = render.match_audio(np.ones(700), rate, 1.0, 'x')
+    padded = scene.match_audio(np.ones(700), rate, 1.0, 'x')
     assert len(padded) == 1000 and padded[699] == 1.0 and padded[700] == 0.0
-    render.match_audio(np.ones(990), rate, 1.0, 'x')
+    scene.match_audio(np.ones(990), rate, 1.0, 'x')
     assert capsys.readouterr().err.count('warning') == 1        # only the 0.3 s one
     with pytest.raises(GestureError, match='shorter than the motion'):
-        render.match_audio(np.ones(400), rate, 1.0, 'speech.wav')
+        scene.match_audio(np.ones(400), rate, 1.0, 'speech.wav')
 
 
 def test_bad_input_is_one_clear_error(tmp_path, monkeypatch):
@@ -340,15 +340,15 @@ def test_bad_input_is_one_clear_error(tmp_path, monkeypatch):
     ]
     for argv, message in cases:
         with pytest.raises(GestureError, match=message):
-            render.main(parse(argv))
+            scene.main(parse(argv))
     monkeypatch.setenv('PATH', str(tmp_path))          # no ffmpeg on this PATH
     with pytest.raises(GestureError, match='ffmpeg not found'):
-        render.main(parse([seq, '-o', write]))
+        scene.main(parse([seq, '-o', write]))
     assert not (tmp_path / 'x.mp4').exists()
 
 
 def test_png_output_is_a_still(tmp_path):
     skeleton.rest_sequence(15).save(str(tmp_path / 'seq.npz'))
-    render.main(parse([str(tmp_path / 'seq.npz'), '-o', str(tmp_path / 'still.png'),
-                       '--time', '0.5', '--size', '320x180']))
+    scene.main(parse([str(tmp_path / 'seq.npz'), '-o', str(tmp_path / 'still.png'),
+                      '--time', '0.5', '--size', '320x180']))
     assert Image.open(tmp_path / 'still.png').size == (320, 180)

@@ -25,12 +25,12 @@ from scipy.spatial.transform import Rotation
 import yaml
 
 from gesture_node import frames
-from gesture_node import retarget
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import bundled_joint_map, load_joint_map, parse_joint_map
-from gesture_node.retarget import human_features, Retargeter
-from gesture_node.robot_model import RobotModel
+from gesture_node.robot import retarget
+from gesture_node.robot.joint_map import bundled_joint_map, load_joint_map, parse_joint_map
+from gesture_node.robot.retarget import human_features, Retargeter
+from gesture_node.robot.urdf_model import RobotModel
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 ROBOTS = ('social_robot', 'small_servo_robot')

@@ -27,11 +27,11 @@ from trajectory_msgs.msg import JointTrajectory
 from gesture_node import frames
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import load_joint_map
-from gesture_node.retarget import Retargeter
-from gesture_node.retarget_stream import FrameAssembler, RetargetStream
+from gesture_node.robot.joint_map import load_joint_map
+from gesture_node.robot.retarget import Retargeter
+from gesture_node.robot.retarget_stream import FrameAssembler, RetargetStream
 from gesture_node.ros import messages
-from gesture_node.ros.retarget_node import PARAMS, RetargetNode
+from gesture_node.ros.nodes.retarget import PARAMS, RetargetNode
 from robot_node_helpers import Collector, CONFIG, config_parameters, declared_defaults
 from robot_node_helpers import DiagnosticsCollector, overrides
 from robot_node_helpers import probe_node, spinning, values, wait_until

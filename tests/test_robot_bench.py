@@ -20,15 +20,15 @@ import math
 import numpy as np
 import pytest
 
-from gesture_node import robot_bench
-from gesture_node import safety
-from gesture_node.safety import JointLimits
+from gesture_node.bench import robot_safety
+from gesture_node.robot import safety
+from gesture_node.robot.safety import JointLimits
 
 
 @pytest.fixture(scope='module')
 def quick():
     """One quick run of the safety fuzz and the torque-off benchmark, shared by the tests."""
-    return robot_bench.run_robot_bench(quick=True)
+    return robot_safety.run_robot_bench(quick=True)
 
 
 def test_quick_run_has_the_keys_and_no_violations(quick):
@@ -50,14 +50,14 @@ def test_quick_run_has_the_keys_and_no_violations(quick):
 
 
 def test_add_to_merges_into_a_bench_result(monkeypatch):
-    monkeypatch.setattr(robot_bench, 'run_robot_bench', lambda quick: {'quick': quick})
-    assert robot_bench.add_to({'peak_rss_mb': 1.0}, True) == {'peak_rss_mb': 1.0, 'quick': True}
+    monkeypatch.setattr(robot_safety, 'run_robot_bench', lambda quick: {'quick': quick})
+    assert robot_safety.add_to({'peak_rss_mb': 1.0}, True) == {'peak_rss_mb': 1.0, 'quick': True}
 
 
 def test_limit_checker_counts_each_kind():
     """A position outside, a velocity jump and a hard stop are each counted."""
     limits = JointLimits(['a'], [-1.0], [1.0], [2.0], [10.0], [0.0])
-    checker = robot_bench.LimitChecker(limits)
+    checker = robot_safety.LimitChecker(limits)
     checker.check(0.0, [0.0])
     checker.check(0.1, [0.05])            # v 0.5, a 5: fine
     checker.check(0.2, [0.1])             # v 0.5, a 0: fine
@@ -77,7 +77,7 @@ def test_fuzz_catches_a_filter_without_limits(monkeypatch):
         q_new = np.clip(target, lower, upper)
         return q_new, (q_new - q) / dt
     monkeypatch.setattr(safety, 'limited_step', unlimited)
-    result = robot_bench.bench_safety(5.0)
+    result = robot_safety.bench_safety(5.0)
     assert result['safety_limit_violations'] > 0
     assert result['safety_violations_by_kind']['velocity'] > 0
     assert result['safety_violations_by_kind']['acceleration'] > 0

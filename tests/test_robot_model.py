@@ -25,7 +25,7 @@ import pytest
 from gesture_node import frames
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
-from gesture_node.robot_model import RobotModel
+from gesture_node.robot.urdf_model import RobotModel
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SOCIAL = REPO / 'urdf' / 'social_robot.urdf'

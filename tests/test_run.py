@@ -35,12 +35,13 @@ import soundfile
 import yaml
 
 from conftest import shared_file
-from gesture_node import bags
 from gesture_node import cli
-from gesture_node import features
 from gesture_node import frames
-from gesture_node import run
+from gesture_node.audio import bags
+from gesture_node.audio import features
 from gesture_node.errors import GestureError
+from gesture_node.ros import registry
+from gesture_node.ros import run
 from model_fixtures import tiny_model  # noqa: F401
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -181,9 +182,9 @@ def test_layers_wildcard_and_nesting(tmp_path):
 def test_every_node_type_is_a_console_script():
     """NODE_TYPES names the executables setup.py declares."""
     setup = (REPO / 'setup.py').read_text()
-    for node in run.NODE_TYPES.values():
+    for node in registry.NODE_TYPES.values():
         assert f"'{node.executable}': '{node.module}'" in setup
-        assert 'PARAMS' in vars(__import__(f'gesture_node.ros.{node.module}',
+        assert 'PARAMS' in vars(__import__(f'gesture_node.ros.nodes.{node.module}',
                                            fromlist=['PARAMS']))
 
 
@@ -240,7 +241,7 @@ def test_recorder_keeps_what_is_published_before_anything_spins(ros_context, tmp
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
     from std_msgs.msg import Int32
-    from gesture_node.ros.recorder_node import RecorderNode
+    from gesture_node.ros.nodes.recorder import RecorderNode
     source = rclpy.create_node('source', context=ros_context)
     counts = source.create_publisher(Int32, 'counts', 10)
     images = source.create_publisher(Image, 'images', qos_profile_sensor_data)
@@ -323,7 +324,8 @@ def test_bad_run_options(tmp_path, speech, capsys, argv, words):
 
 def test_dynamixel_graph_against_the_emulator(tmp_path, tiny_model, speech,  # noqa: F811
                                               capsys):
-    from gesture_node.emulators.dynamixel_bus import DynamixelBusEmulator, servos_of_joint_map
+    from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
+    from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
     with DynamixelBusEmulator(model=servos_of_joint_map('social_robot')) as bus:
         start = {s.servo_id: s.get('present_position') for s in bus.servos}
         status = cli.main(['run', 'dynamixel', '--audio', str(speech), '--duration', '6',

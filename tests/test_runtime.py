@@ -24,11 +24,11 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
-from gesture_node import card as card_mod
 from gesture_node import frames
-from gesture_node import runtime
 from gesture_node import smoothing
 from gesture_node.errors import GestureError
+from gesture_node.model import card as card_mod
+from gesture_node.model import runtime
 from model_fixtures import tiny_model  # noqa: F401
 
 

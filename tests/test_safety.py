@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import load_joint_map
-from gesture_node.robot_model import RobotModel
-from gesture_node.safety import JitterBuffer, JointLimits, SafetyFilter, ServoLoop, Watchdog
+from gesture_node.robot.joint_map import load_joint_map
+from gesture_node.robot.safety import JitterBuffer, JointLimits, SafetyFilter, ServoLoop, Watchdog
+from gesture_node.robot.urdf_model import RobotModel
 
 TOL = 1e-6
 NAMES = ('a', 'b', 'c')

@@ -17,12 +17,14 @@
 import pytest
 from sensor_msgs.msg import JointState
 
-from gesture_node.emulators.maestro import EmulatedMaestro, MaestroPty, MaestroUsbBackend
+from gesture_node.drivers.emulators.maestro import EmulatedMaestro
+from gesture_node.drivers.emulators.maestro import MaestroPty
+from gesture_node.drivers.emulators.maestro import MaestroUsbBackend
+from gesture_node.drivers.servo_drivers import ERROR, MaestroDriver, OK
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import load_joint_map
+from gesture_node.robot.joint_map import load_joint_map
 from gesture_node.ros import messages
-from gesture_node.ros.servo_controller_node import PARAMS, ServoControllerNode
-from gesture_node.servo_drivers import ERROR, MaestroDriver, OK
+from gesture_node.ros.nodes.servo_controller import PARAMS, ServoControllerNode
 from robot_node_helpers import Collector, config_parameters, declared_defaults
 from robot_node_helpers import DiagnosticsCollector, overrides
 from robot_node_helpers import probe_node, spinning, values, wait_until

@@ -22,10 +22,10 @@ from scipy.spatial.transform import Rotation
 
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import load_joint_map
-from gesture_node.retarget import Retargeter
-from gesture_node.safety import JointLimits, SafetyFilter
-from gesture_node.sim_dynamics import SimulatedServos
+from gesture_node.robot.joint_map import load_joint_map
+from gesture_node.robot.retarget import Retargeter
+from gesture_node.robot.safety import JointLimits, SafetyFilter
+from gesture_node.robot.sim_dynamics import SimulatedServos
 
 
 def _limits():

@@ -25,11 +25,11 @@ from std_msgs.msg import String
 
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
-from gesture_node.joint_map import load_joint_map
-from gesture_node.robot_model import RobotModel
+from gesture_node.robot.joint_map import load_joint_map
+from gesture_node.robot.urdf_model import RobotModel
 from gesture_node.ros import messages
-from gesture_node.ros.retarget_node import RetargetNode
-from gesture_node.ros.sim_robot_node import PARAMS, SimRobotNode
+from gesture_node.ros.nodes.retarget import RetargetNode
+from gesture_node.ros.nodes.sim_robot import PARAMS, SimRobotNode
 from robot_node_helpers import Collector, CONFIG, config_parameters, declared_defaults
 from robot_node_helpers import DiagnosticsCollector, overrides
 from robot_node_helpers import probe_node, spinning, values, wait_until

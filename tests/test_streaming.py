@@ -19,8 +19,10 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
-from gesture_node import frames, runtime, skeleton, streaming
+from gesture_node import frames, skeleton
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
+from gesture_node.stream import streamer
 from model_fixtures import make_model
 
 
@@ -52,8 +54,8 @@ def _max_error(a, b):
 def test_stream_equals_offline(model, n, block, mode):
     mfcc = _features(model, n, seed=n)
     reference = model.generate(mfcc) if mode == 'centered' else _raw_offline(model, mfcc)
-    streamed, gen = streaming.stream_features(model, mfcc, block_frames=block,
-                                              smoothing_mode=mode)
+    streamed, gen = streamer.stream_features(model, mfcc, block_frames=block,
+                                             smoothing_mode=mode)
     assert len(streamed) == n
     assert gen.exact
     scale = max(1.0, float(np.abs(reference.body).max()))
@@ -62,7 +64,7 @@ def test_stream_equals_offline(model, n, block, mode):
 
 def test_frames_come_out_after_the_lookahead(model):
     mfcc = _features(model, 200)
-    gen = streaming.StreamingGenerator(model, lookahead_frames=10, smoothing_mode='none')
+    gen = streamer.StreamingGenerator(model, lookahead_frames=10, smoothing_mode='none')
     emitted = 0
     for i in range(len(mfcc)):
         out = gen.push(mfcc[i:i + 1])
@@ -77,21 +79,21 @@ def test_frames_come_out_after_the_lookahead(model):
 def test_short_lookahead_is_close_but_not_exact(model):
     mfcc = _features(model, 300)
     reference = _raw_offline(model, mfcc)
-    streamed, _ = streaming.stream_features(model, mfcc, lookahead_frames=4, smoothing_mode='none')
+    streamed, _ = streamer.stream_features(model, mfcc, lookahead_frames=4, smoothing_mode='none')
     error = np.abs(streamed.body - reference.body).max()
     assert 0 < error < 0.5
 
 
 def test_causal_smoothing_has_no_added_delay(model):
     mfcc = _features(model, 150)
-    gen = streaming.StreamingGenerator(model, lookahead_frames=0, smoothing_mode='causal')
+    gen = streamer.StreamingGenerator(model, lookahead_frames=0, smoothing_mode='causal')
     assert len(gen.push(mfcc[:20])) == 20
     assert gen.smoothing_delay == 0
 
 
 def test_buffer_stays_bounded(model):
     mfcc = _features(model, 2000)
-    gen = streaming.StreamingGenerator(model)
+    gen = streamer.StreamingGenerator(model)
     for i in range(0, len(mfcc), 3):
         gen.push(mfcc[i:i + 3])
         assert len(gen._buffer) <= 2 * model.receptive_field + 3 + 2 * model.pooling_factor
@@ -99,7 +101,7 @@ def test_buffer_stays_bounded(model):
 
 def test_frames_are_on_the_skeleton(model):
     mfcc = _features(model, 120)
-    for seq in (model.generate(mfcc), streaming.stream_features(model, mfcc)[0]):
+    for seq in (model.generate(mfcc), streamer.stream_features(model, mfcc)[0]):
         lengths = skeleton.bone_lengths(seq.body)
         assert np.abs(lengths - skeleton.REST_BONE_LENGTHS).max() < 1e-5
         assert np.abs(seq.hands[:, 0, 0] - seq.body[:, frames.BODY['left_wrist']]).max() < 1e-6
@@ -108,16 +110,16 @@ def test_frames_are_on_the_skeleton(model):
 
 
 def test_bad_input(model):
-    gen = streaming.StreamingGenerator(model)
+    gen = streamer.StreamingGenerator(model)
     bad = _features(model, 3)
     bad[1, 4] = np.nan
     with pytest.raises(GestureError, match='NaN'):
         gen.push(bad)
     with pytest.raises(GestureError, match='smoothing'):
-        streaming.StreamingGenerator(model, smoothing_mode='gaussian')
+        streamer.StreamingGenerator(model, smoothing_mode='gaussian')
     with pytest.raises(GestureError, match='lookahead'):
-        streaming.lookahead_frames_from_ms(-5)
-    assert streaming.lookahead_frames_from_ms(200) == 3
+        streamer.lookahead_frames_from_ms(-5)
+    assert streamer.lookahead_frames_from_ms(200) == 3
     gen.flush()
     with pytest.raises(GestureError, match='after flush'):
         gen.push(bad[:1])

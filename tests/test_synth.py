@@ -14,7 +14,7 @@
 
 
 """
-Tests of the synthetic corpus (gesture_node.synth): real espeak-ng speech, the motion teacher.
+Tests of the synthetic corpus (gesture_node.data.synth): real espeak-ng speech, the motion teacher.
 
 One corpus of half a minute is generated per module (about 3 s) and checked as the training
 code would read it; a second one with the same seed, built through the CLI functions with two
@@ -32,9 +32,15 @@ import numpy as np
 import pytest
 import soundfile
 
-from gesture_node import clips, frames, skeleton
+from gesture_node import frames, skeleton
+from gesture_node.data import clips
+from gesture_node.data.synth import corpus
+from gesture_node.data.synth import motion
+from gesture_node.data.synth import room
+from gesture_node.data.synth import speech
+from gesture_node.data.synth import texts
+from gesture_node.data.synth import visemes
 from gesture_node.errors import GestureError
-from gesture_node.synth import corpus, motion, room, speech, texts, visemes
 
 pytestmark = pytest.mark.skipif(shutil.which('espeak-ng') is None,
                                 reason='espeak-ng is not installed (apt install espeak-ng)')
@@ -53,7 +59,7 @@ def corpus_dir(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def loaded(corpus_dir):
-    """(manifest, [Clip]) of the module's corpus, loaded with gesture_node.clips."""
+    """(manifest, [Clip]) of the module's corpus, loaded with gesture_node.data.clips."""
     manifest = json.loads((corpus_dir / 'dataset.json').read_text())
     return manifest, [clips.load_clip(str(corpus_dir / c['file'])) for c in manifest['clips']]
 
@@ -243,7 +249,7 @@ def test_library_speech_equals_the_espeak_ng_command(tmp_path):
                     '120', text], check=True)
     expected, rate = soundfile.read(str(wav), dtype='float32')
     # a fresh process: espeak-ng keeps synthesiser state between utterances
-    code = ('import sys, numpy as np; from gesture_node.synth import speech; '
+    code = ('import sys, numpy as np; from gesture_node.data.synth import speech; '
             f'u = speech.engine().synthesize({text!r}, {voice!r}, 150, 30, 50, 120); '
             f'np.save({str(tmp_path / "lib.npy")!r}, u.audio); print(u.sample_rate)')
     out = subprocess.run([sys.executable, '-c', code], check=True, capture_output=True,

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Tests of gesture_node.train and gesture_node.baselines on tiny synthetic clips."""
+"""Tests of gesture_node.train.trainer and gesture_node.model.baselines on tiny synthetic clips."""
 
 import argparse
 import csv
@@ -29,15 +29,15 @@ import yaml
 
 torch = pytest.importorskip('torch', reason='torch (the training extra) is needed to train')
 
-from gesture_node import baselines  # noqa: E402
-from gesture_node import clips  # noqa: E402
-from gesture_node import export  # noqa: E402
-from gesture_node import features  # noqa: E402
 from gesture_node import frames  # noqa: E402
-from gesture_node import runtime  # noqa: E402
 from gesture_node import skeleton  # noqa: E402
-from gesture_node import train  # noqa: E402
+from gesture_node.audio import features  # noqa: E402
+from gesture_node.data import clips  # noqa: E402
 from gesture_node.errors import GestureError  # noqa: E402
+from gesture_node.model import baselines  # noqa: E402
+from gesture_node.model import export  # noqa: E402
+from gesture_node.model import runtime  # noqa: E402
+from gesture_node.train import trainer  # noqa: E402
 from model_fixtures import TINY_WIDTHS  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -115,11 +115,11 @@ def parser_for(add):
 
 def test_default_yaml_is_the_builtin_default_and_baselines_select_their_method():
     with open(REPO / 'config' / 'train' / 'default.yaml') as f:
-        assert yaml.safe_load(f) == train.DEFAULTS
+        assert yaml.safe_load(f) == trainer.DEFAULTS
     for method in baselines.METHODS:
         name = 'default' if method == 'paper' else method
-        assert train.load_config(REPO / 'config' / 'train' / f'{name}.yaml')['method'] == method
-    d = train.DEFAULTS
+        assert trainer.load_config(REPO / 'config' / 'train' / f'{name}.yaml')['method'] == method
+    d = trainer.DEFAULTS
     assert (d['loss']['face'], d['loss']['body'], d['loss']['hands'],
             d['loss']['adversarial']) == (0.37, 600.0, 840.0, 5.0)
     assert d['optimizer']['lr'] == 5e-4 and d['optimizer']['batch_size'] == 25
@@ -141,7 +141,7 @@ def test_bad_config_is_one_clear_error(tmp_path, text, message):
     path = tmp_path / 'bad.yaml'
     path.write_text(text)
     with pytest.raises(GestureError, match=message.replace('[', r'\[').replace('(', r'\(')):
-        train.load_config(path)
+        trainer.load_config(path)
 
 
 # -- losses and data order --------------------------------------------------------------------
@@ -149,7 +149,7 @@ def test_bad_config_is_one_clear_error(tmp_path, text, message):
 def test_losses_are_masked_means_in_physical_units():
     stats = {p: {'std': np.full(d, s, np.float32)} for p, d, s in
              (('face', 52, 0.5), ('body', 42, 0.1), ('hands', 126, 0.02))}
-    scales = train.loss_scales(stats, 'physical', 'cpu')
+    scales = trainer.loss_scales(stats, 'physical', 'cpu')
     g = torch.Generator().manual_seed(0)
     batch, outputs = {}, []
     for part, dim in (('face', 52), ('body', 42), ('hands', 126)):
@@ -158,27 +158,27 @@ def test_losses_are_masked_means_in_physical_units():
         batch.update({part: target, f'{part}_mask': mask})
         # 1 std off where valid, wildly wrong where masked out: only the valid entries count
         outputs.append(target + mask * 1.0 + (1 - mask) * 1000.0)
-    losses = train.reconstruction_losses(outputs, batch, scales)
+    losses = trainer.reconstruction_losses(outputs, batch, scales)
     assert float(losses['face']) == pytest.approx(0.5 ** 2)      # L2 in blendshape units
     assert float(losses['body']) == pytest.approx(0.1)           # L1 in metres
     assert float(losses['hands']) == pytest.approx(0.02)
-    normalised = train.reconstruction_losses(outputs, batch,
-                                             train.loss_scales(stats, 'normalised', 'cpu'))
+    normalised = trainer.reconstruction_losses(outputs, batch,
+                                               trainer.loss_scales(stats, 'normalised', 'cpu'))
     assert all(float(v) == pytest.approx(1.0) for v in normalised.values())
     weights = {'face': 0.37, 'body': 600.0, 'hands': 840.0}
-    assert float(train.weighted_total(losses, weights)) == pytest.approx(
+    assert float(trainer.weighted_total(losses, weights)) == pytest.approx(
         0.37 * 0.25 + 600 * 0.1 + 840 * 0.02)
 
 
 def test_batch_order_is_a_seeded_permutation_per_epoch():
     n, b = 23, 5                                  # 4 batches per epoch, 3 windows left out
-    epoch0 = np.concatenate([train.batch_indices(n, b, 7, i) for i in range(4)])
-    epoch1 = np.concatenate([train.batch_indices(n, b, 7, i) for i in range(4, 8)])
+    epoch0 = np.concatenate([trainer.batch_indices(n, b, 7, i) for i in range(4)])
+    epoch1 = np.concatenate([trainer.batch_indices(n, b, 7, i) for i in range(4, 8)])
     assert len(set(epoch0)) == 20 and len(set(epoch1)) == 20
     assert not np.array_equal(epoch0, epoch1)
-    np.testing.assert_array_equal(train.batch_indices(n, b, 7, 5), epoch1[5:10])
-    assert not np.array_equal(train.batch_indices(n, b, 8, 0), epoch0[:5])
-    assert len(train.batch_indices(3, 25, 0, 0)) == 3    # fewer windows than a batch
+    np.testing.assert_array_equal(trainer.batch_indices(n, b, 7, 5), epoch1[5:10])
+    assert not np.array_equal(trainer.batch_indices(n, b, 8, 0), epoch0[:5])
+    assert len(trainer.batch_indices(3, 25, 0, 0)) == 3    # fewer windows than a batch
 
 
 # -- training ---------------------------------------------------------------------------------
@@ -187,12 +187,12 @@ def test_training_learns_a_toy_mapping_and_the_export_reproduces_it(toy_data, tm
     run = str(tmp_path / 'run')
     config = tiny_config(tmp_path, method='regression', iterations=60, validate_every=30,
                          checkpoint_every=30, optimizer={'lr': 3e-3})
-    result = train.train(toy_data, run, config=config, progress=False)
+    result = trainer.train(toy_data, run, config=config, progress=False)
     face = [float(r['face']) for r in log_rows(run)]
     assert len(face) == 60
     assert np.mean(face[-5:]) < 0.5 * np.mean(face[:5])
     model_path = str(tmp_path / 'toy.onnx')
-    card = train.export_run(run, model_path)
+    card = trainer.export_run(run, model_path)
     assert card['training']['method'] == 'regression'
     assert card['training']['iterations'] == 60
     assert card['training']['clips'] == 8
@@ -208,8 +208,8 @@ def test_training_learns_a_toy_mapping_and_the_export_reproduces_it(toy_data, tm
 @pytest.mark.parametrize('method', baselines.METHODS)
 def test_every_method_trains_three_iterations_and_exports(toy_data, tmp_path, method):
     run = str(tmp_path / 'run')
-    result = train.train(toy_data, run, config=tiny_config(tmp_path, method=method),
-                         progress=False)
+    result = trainer.train(toy_data, run, config=tiny_config(tmp_path, method=method),
+                           progress=False)
     assert result['iteration'] == 3 and not result['interrupted']
     gan = method in ('paper', 'velocity_gan')
     assert ('adversarial' in result['losses']) == gan
@@ -223,21 +223,22 @@ def test_every_method_trains_three_iterations_and_exports(toy_data, tmp_path, me
     assert [int(r['iteration']) for r in log_rows(run, 'val')] == [2, 3]
 
     model_path = str(tmp_path / f'{method}.onnx')
-    args = parser_for(train.add_export_arguments).parse_args([run, '-o', model_path])
-    train.export_main(args)
+    args = parser_for(trainer.add_export_arguments).parse_args([run, '-o', model_path])
+    trainer.export_main(args)
     model = runtime.GestureModel.load(model_path)
     assert model.card['training']['method'] == method
-    state = train.load_checkpoint(os.path.join(run, 'checkpoints', 'best.pt'))
+    state = trainer.load_checkpoint(os.path.join(run, 'checkpoints', 'best.pt'))
     cfg = state['config']
-    generator, _ = baselines.build_models(method, train.model_config(cfg), train.lstm_config(cfg))
+    generator, _ = baselines.build_models(method, trainer.model_config(cfg),
+                                          trainer.lstm_config(cfg))
     generator.load_state_dict(state['generator'])
     generator.eval()
-    stats = train.stats_from_json(state['stats'])
+    stats = trainer.stats_from_json(state['stats'])
     x = np.random.default_rng(1).standard_normal((45, 28)).astype(np.float32)
     with torch.no_grad():
         want = [o[0].numpy().T for o in generator(torch.from_numpy(x.T[None].copy()))]
     got = model.run_normalized(x)
-    for part, a, b in zip(train.PARTS, got, want):
+    for part, a, b in zip(trainer.PARTS, got, want):
         physical = b * stats[part]['std'] + stats[part]['mean']
         if part == 'face':
             physical = np.clip(physical, 0, 1)
@@ -247,23 +248,23 @@ def test_every_method_trains_three_iterations_and_exports(toy_data, tmp_path, me
 def test_resume_is_exact(toy_data, tmp_path):
     config = tiny_config(tmp_path, method='paper', iterations=6, checkpoint_every=3,
                          validate_every=100)
-    straight = train.train(toy_data, str(tmp_path / 'a'), config=config, progress=False)
+    straight = trainer.train(toy_data, str(tmp_path / 'a'), config=config, progress=False)
     run = str(tmp_path / 'b')
-    first = train.train(toy_data, run, config=config, iterations=3, progress=False)
+    first = trainer.train(toy_data, run, config=config, iterations=3, progress=False)
     assert first['iteration'] == 3
-    resumed = train.train(toy_data, run, resume=True, iterations=6, progress=False)
+    resumed = trainer.train(toy_data, run, resume=True, iterations=6, progress=False)
     assert resumed['iteration'] == 6
     assert resumed['losses'] == straight['losses']
-    a = train.load_checkpoint(tmp_path / 'a' / 'checkpoints' / 'last.pt')
-    b = train.load_checkpoint(tmp_path / 'b' / 'checkpoints' / 'last.pt')
+    a = trainer.load_checkpoint(tmp_path / 'a' / 'checkpoints' / 'last.pt')
+    b = trainer.load_checkpoint(tmp_path / 'b' / 'checkpoints' / 'last.pt')
     for key in ('generator', 'discriminator'):
         for name, tensor in a[key].items():
             assert torch.equal(tensor, b[key][name]), f'{key}.{name}'
     assert [int(r['iteration']) for r in log_rows(run)] == [1, 2, 3, 4, 5, 6]
     with pytest.raises(GestureError, match='already holds a training run'):
-        train.train(toy_data, run, config=config, progress=False)
+        trainer.train(toy_data, run, config=config, progress=False)
     with pytest.raises(GestureError, match='drop --config'):
-        train.train(toy_data, run, config=config, resume=True, progress=False)
+        trainer.train(toy_data, run, config=config, resume=True, progress=False)
 
 
 def test_sigint_writes_a_checkpoint_and_resume_continues(toy_data, tmp_path):
@@ -275,7 +276,7 @@ def test_sigint_writes_a_checkpoint_and_resume_continues(toy_data, tmp_path):
               'parser = argparse.ArgumentParser()\n'
               'train.add_arguments(parser)\n'
               'try:\n'
-              '    train.main(parser.parse_args(sys.argv[1:]))\n'
+              '    trainer.main(parser.parse_args(sys.argv[1:]))\n'
               'except KeyboardInterrupt:\n'
               '    sys.exit(130)\n')
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -298,26 +299,26 @@ def test_sigint_writes_a_checkpoint_and_resume_continues(toy_data, tmp_path):
             proc.wait()
     assert proc.returncode == 130, stderr
     assert 'interrupted at iteration' in stderr and '--resume' in stderr
-    state = train.load_checkpoint(os.path.join(run, 'checkpoints', 'last.pt'))
+    state = trainer.load_checkpoint(os.path.join(run, 'checkpoints', 'last.pt'))
     stopped = state['iteration']
     assert stopped >= 3 and max(int(r['iteration']) for r in log_rows(run)) == stopped
-    result = train.train(toy_data, run, resume=True, iterations=stopped + 2, progress=False)
+    result = trainer.train(toy_data, run, resume=True, iterations=stopped + 2, progress=False)
     assert result['iteration'] == stopped + 2
     assert [int(r['iteration']) for r in log_rows(run)] == list(range(1, stopped + 3))
 
 
 def test_fine_tuning_from_an_exported_model_and_from_a_run(toy_data, tmp_path):
     base = str(tmp_path / 'base')
-    train.train(toy_data, base, config=tiny_config(tmp_path, method='paper'), progress=False)
+    trainer.train(toy_data, base, config=tiny_config(tmp_path, method='paper'), progress=False)
     model_path = str(tmp_path / 'base.onnx')
-    train.export_run(base, model_path)
+    trainer.export_run(base, model_path)
 
     # unfold_batchnorm: the rebuilt generator computes exactly what the ONNX model does
     generator = export.load_generator_from_onnx(model_path)
     x = torch.randn(6, 28, 64)
     with torch.no_grad():
         folded = generator(x)
-    train.unfold_batchnorm(generator, [x])
+    trainer.unfold_batchnorm(generator, [x])
     generator.eval()
     with torch.no_grad():
         unfolded = generator(x)
@@ -329,18 +330,18 @@ def test_fine_tuning_from_an_exported_model_and_from_a_run(toy_data, tmp_path):
 
     for init in (model_path, base):
         run = str(tmp_path / f'tuned_{os.path.basename(init)}')
-        result = train.train(toy_data, run, config=tiny_config(tmp_path, method='regression'),
-                             init_model=init, progress=False)
+        result = trainer.train(toy_data, run, config=tiny_config(tmp_path, method='regression'),
+                               init_model=init, progress=False)
         assert result['iteration'] == 3 and np.isfinite(result['losses']['total'])
-        base_stats = train.stats_from_json(train.load_checkpoint(
+        base_stats = trainer.stats_from_json(trainer.load_checkpoint(
             os.path.join(base, 'checkpoints', 'last.pt'))['stats'])
-        tuned_stats = train.stats_from_json(train.load_checkpoint(
+        tuned_stats = trainer.stats_from_json(trainer.load_checkpoint(
             os.path.join(run, 'checkpoints', 'last.pt'))['stats'])
         np.testing.assert_allclose(tuned_stats['body']['std'],
                                    np.maximum(base_stats['body']['std'], 1e-4), rtol=1e-6)
     with pytest.raises(GestureError, match='cannot start an lstm run'):
-        train.train(toy_data, str(tmp_path / 'x'), init_model=model_path,
-                    config=tiny_config(tmp_path, method='lstm'), progress=False)
+        trainer.train(toy_data, str(tmp_path / 'x'), init_model=model_path,
+                      config=tiny_config(tmp_path, method='lstm'), progress=False)
 
 
 # -- bad input --------------------------------------------------------------------------------
@@ -350,13 +351,13 @@ def test_empty_folder_short_clips_and_nan_targets_are_clear_errors(tmp_path):
     empty = tmp_path / 'empty'
     empty.mkdir()
     with pytest.raises(GestureError, match='no .npz clips'):
-        train.train(str(empty), str(tmp_path / 'r1'), config=config, progress=False)
+        trainer.train(str(empty), str(tmp_path / 'r1'), config=config, progress=False)
     short = tmp_path / 'short'
     short.mkdir()
     for i in range(3):
         toy_clip(short / f'c{i}.npz', 40, i)
     with pytest.raises(GestureError, match='shorter than a training window'):
-        train.train(str(short), str(tmp_path / 'r2'), config=config, progress=False)
+        trainer.train(str(short), str(tmp_path / 'r2'), config=config, progress=False)
     broken = tmp_path / 'nan'
     broken.mkdir()
     for i in range(8):
@@ -367,26 +368,26 @@ def test_empty_folder_short_clips_and_nan_targets_are_clear_errors(tmp_path):
     np.savez(broken / 'c2.npz', **arrays)
     with pytest.raises(GestureError, match=r'c2.npz: hands has NaN or inf values \(first at '
                                            r'frame 17\)'):
-        train.train(str(broken), str(tmp_path / 'r3'), config=config, progress=False)
+        trainer.train(str(broken), str(tmp_path / 'r3'), config=config, progress=False)
 
 
 def test_corrupt_checkpoint_and_missing_cuda_are_clear_errors(toy_data, tmp_path):
     run = tmp_path / 'run'
-    train.train(toy_data, str(run), config=tiny_config(tmp_path), progress=False)
+    trainer.train(toy_data, str(run), config=tiny_config(tmp_path), progress=False)
     last = run / 'checkpoints' / 'last.pt'
     data = last.read_bytes()
     last.write_bytes(data[:len(data) // 2])
     with pytest.raises(GestureError, match='last.pt: corrupt or unreadable checkpoint'):
-        train.train(toy_data, str(run), resume=True, progress=False)
+        trainer.train(toy_data, str(run), resume=True, progress=False)
     with pytest.raises(GestureError, match='last.pt: corrupt or unreadable checkpoint'):
-        train.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
+        trainer.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
     torch.save({'weights': torch.zeros(3)}, last)
     with pytest.raises(GestureError, match='not a gesture_node training checkpoint'):
-        train.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
+        trainer.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
     with pytest.raises(GestureError, match='no such run folder'):
-        train.export_run(str(tmp_path / 'nowhere'), str(tmp_path / 'm.onnx'))
+        trainer.export_run(str(tmp_path / 'nowhere'), str(tmp_path / 'm.onnx'))
     if not torch.cuda.is_available():
-        args = parser_for(train.add_arguments).parse_args(
+        args = parser_for(trainer.add_arguments).parse_args(
             [toy_data, '-o', str(tmp_path / 'gpu'), '--device', 'cuda'])
         with pytest.raises(GestureError, match='--device cuda: CUDA is not available'):
-            train.main(args)
+            trainer.main(args)

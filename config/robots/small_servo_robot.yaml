@@ -1,5 +1,5 @@
 # Joint map of urdf/small_servo_robot.urdf: hobby servos on a Pololu Maestro (channels 0-6).
-# Format and rules: gesture_node/joint_map.py. Features: gesture_node/retarget.py.
+# Format and rules: gesture_node/robot/joint_map.py. Features: gesture_node/robot/retarget.py.
 # The right shoulder servo is mounted mirrored (URDF axis -y), so its direction is -1: both arms
 # still raise forward together. The small arms exaggerate a little (gain 1.2) and stay in front
 # of the body (limits tighter than the servo's +-90 degrees).

@@ -1,5 +1,5 @@
 # Joint map of urdf/social_robot.urdf: which gesture feature drives which joint, and how.
-# Format and rules: gesture_node/joint_map.py. Features: gesture_node/retarget.py.
+# Format and rules: gesture_node/robot/joint_map.py. Features: gesture_node/robot/retarget.py.
 # target = offset + direction * gain * feature; the safety filter then keeps every command
 # inside limits (URDF range, or the tighter one given here), max_velocity and max_acceleration.
 # The arm offsets are the human rest-pose angles (retarget.REST_ANGLES), so the arms copy the

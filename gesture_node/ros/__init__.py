@@ -12,13 +12,4 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""
-Thin rclpy node shells around the ROS-free core.
-
-Importing the package limits BLAS to one thread first (gesture_node.blas_threads), before any
-node module loads numpy: every node executable comes through here.
-"""
-
-from gesture_node.blas_threads import limit_blas_threads
-
-limit_blas_threads()
+"""ROS 2: node executables, the one-process graph (`gesture run`), launch helpers, DDS."""

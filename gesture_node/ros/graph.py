@@ -15,7 +15,7 @@
 """
 The rclpy side of ``gesture run``: construct a Graph's nodes in one context and spin them.
 
-Nodes are built in the order given (gesture_node.run.Graph.start_order: audio sources last,
+Nodes are built in the order given (gesture_node.ros.run.Graph.start_order: audio sources last,
 after their subscribers) with ``parameter_overrides`` and one shared context, then spun by one
 SingleThreadedExecutor (every callback of the graph is short, inference included; rclpy's
 multi-threaded wait loop holds the interpreter lock most of the time and starves the driver
@@ -41,8 +41,8 @@ from std_msgs.msg import Bool
 
 from gesture_node.errors import GestureError
 from gesture_node.ros.diagnostics import ERROR
-from gesture_node.ros.recorder_node import RecorderNode
-from gesture_node.run import NODE_TYPES
+from gesture_node.ros.nodes.recorder import RecorderNode
+from gesture_node.ros.registry import NODE_TYPES
 
 SPIN_S = 0.05
 EASE_OUT_MARGIN_S = 0.5

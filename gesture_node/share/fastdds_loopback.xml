@@ -5,7 +5,7 @@
   Discovery is unicast to 127.0.0.1 (no multicast locators at all); initial
   peers probe participant slots 0..31, so up to 32 processes per domain find
   each other (Fast DDS's default of 4 leaves the 5th and later ones apart).
-  gesture_node.rosenv points FASTRTPS_DEFAULT_PROFILES_FILE (read by Fast DDS
+  gesture_node.ros.environment points FASTRTPS_DEFAULT_PROFILES_FILE (read by Fast DDS
   2.x, ROS 2 Jazzy) and FASTDDS_DEFAULT_PROFILES_FILE (Fast DDS 3.x) at this
   file for its tests, benchmarks and `gesture run` unless the user set one.
 -->

@@ -1,0 +1,277 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``gesture bench``: speed and memory of the inference path on one core, as JSON.
+
+Everything runs pinned to one CPU core with one thread per library. The generator figures use a
+model of the bundled model's configuration (random weights: speed does not depend on them), run
+by onnxruntime and by torch eager in the same process, so the two are compared side by side.
+Peak RSS is measured in a fresh subprocess that runs only the inference path (onnxruntime, no
+torch), as a robot would. Before pinning, the ROS 2 graph benchmarks run in processes of their
+own: graph_bench (live and scheduled graphs in one ``gesture run`` process each), node_bench
+(microphone and gesture_generator each in its own process, CPU per node) and robot_bench.
+"""
+
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from gesture_node import frames
+from gesture_node.audio import features
+from gesture_node.errors import GestureError
+from gesture_node.model import runtime
+from gesture_node.stream import streamer
+
+TARGETS = {
+    'mfcc_realtime_factor': ('>=', 300.0),
+    'generator_realtime_factor': ('>=', 200.0),
+    'onnxruntime_over_torch': ('>=', 2.0),
+    'stream_hop_ms_p99': ('<=', 10.0),
+    'peak_rss_mb': ('<=', 300.0),
+    'safety_limit_violations': ('<=', 0),
+    'torque_off_ms_after_sigterm': ('<=', 100.0),
+}
+
+
+def pin_to_one_core():
+    """Restrict this process to a single CPU core and one thread per library; return the core."""
+    core = sorted(os.sched_getaffinity(0))[-1]
+    os.sched_setaffinity(0, {core})
+    try:
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(1)
+    except ImportError:  # numpy's BLAS then may start threads, all on the one core
+        pass
+    return core
+
+
+def best_of(fn, repeats=5):
+    """Run ``fn`` ``repeats`` times; return the fastest wall time in seconds."""
+    best = float('inf')
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def speech_like_signal(seconds, rate=features.SAMPLE_RATE, seed=0):
+    """Return a deterministic test signal with syllable-rate amplitude modulation and pauses."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * rate)) / rate
+    carrier = np.sin(2 * np.pi * 140 * t) + 0.5 * np.sin(2 * np.pi * 280 * t)
+    carrier += 0.3 * rng.standard_normal(t.size)
+    envelope = np.clip(np.sin(2 * np.pi * 4 * t), 0, None) * (np.sin(2 * np.pi * 0.2 * t) > -0.5)
+    return (0.1 * carrier * envelope).astype(np.float32)
+
+
+def matmul_gflops(n=512, repeats=20):
+    """Single-core float32 matmul throughput in GFLOP/s (the compute bound to compare with)."""
+    a = np.random.default_rng(0).standard_normal((n, n)).astype(np.float32)
+    b = a.T.copy()
+    a @ b
+    seconds = best_of(lambda: a @ b, repeats)
+    return 2.0 * n ** 3 / seconds / 1e9
+
+
+def bench_mfcc(seconds):
+    """Audio seconds processed per wall second by the offline MFCC."""
+    signal = speech_like_signal(seconds)
+    return seconds / best_of(lambda: features.mfcc(signal), 5)
+
+
+def bench_generators(model_path, generator, seconds):
+    """Offline generator speed: onnxruntime vs torch eager on the same weights."""
+    model = runtime.GestureModel.load(model_path, threads=1)
+    mfcc = features.mfcc(speech_like_signal(seconds))
+    normalised = model.input_normalizer.apply(mfcc).astype(np.float32)
+    ort_s = best_of(lambda: model.run_normalized(normalised), 5)
+    result = {'generator_realtime_factor': seconds / ort_s,
+              'generator_frames_per_s': len(mfcc) / ort_s}
+    import torch
+    torch.set_num_threads(1)
+    x = torch.from_numpy(normalised.T[None].copy())
+    with torch.no_grad():
+        torch_s = best_of(lambda: generator(x), 5)
+    result['torch_realtime_factor'] = seconds / torch_s
+    result['onnxruntime_over_torch'] = torch_s / ort_s
+    # The streaming window (2R + 1 frames, rounded to the pooling grid): overhead-bound.
+    n = (2 * model.receptive_field + 1 + 7) // 8 * 8
+    window = normalised[:n]
+    window_t = torch.from_numpy(window.T[None].copy())
+    ort_w = best_of(lambda: model.run_normalized(window), 20)
+    with torch.no_grad():
+        torch_w = best_of(lambda: generator(window_t), 20)
+    result['stream_window_frames'] = n
+    result['onnxruntime_over_torch_stream_window'] = torch_w / ort_w
+    return result, model, mfcc
+
+
+def bench_streaming(model, mfcc):
+    """Per-hop wall time of the streaming generator fed one MFCC frame at a time."""
+    gen = streamer.StreamingGenerator(model, smoothing_mode='centered')
+    hop_ms = []
+    for row in mfcc:
+        t0 = time.perf_counter()
+        gen.push(row[None])
+        hop_ms.append((time.perf_counter() - t0) * 1000.0)
+    gen.flush()
+    hop_ms = np.array(hop_ms[model.receptive_field:])  # skip the warm-up hops
+    return {
+        'stream_hop_ms_p50': float(np.percentile(hop_ms, 50)),
+        'stream_hop_ms_p99': float(np.percentile(hop_ms, 99)),
+        'stream_lookahead_frames': gen.lookahead,
+        'stream_algorithmic_latency_s': gen.latency(features.StreamingMFCC().latency_samples),
+    }
+
+
+def peak_rss_kb():
+    """Return this process's peak RSS in kB (VmHWM, which exec resets, unlike ru_maxrss)."""
+    with open('/proc/self/status') as f:
+        for line in f:
+            if line.startswith('VmHWM:'):
+                return int(line.split()[1])
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def inference_peak_rss_mb(model_path, seconds):
+    """Peak RSS (MB) of a fresh process running only the inference path on ``seconds`` of audio."""
+    code = (
+        'import sys\n'
+        'from gesture_node import bench, features, runtime, streaming\n'
+        'm = runtime.GestureModel.load(sys.argv[1], threads=1)\n'
+        'x = features.mfcc(bench.speech_like_signal(float(sys.argv[2])))\n'
+        'm.generate(x)\n'
+        'streaming.stream_features(m, x[:600], block_frames=1)\n'
+        'print(bench.peak_rss_kb())\n')
+    out = subprocess.run([sys.executable, '-c', code, model_path, str(seconds)],
+                         capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise GestureError(f'bench: inference subprocess failed: {out.stderr.strip()[-300:]}')
+    return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def all_targets():
+    """Return the targets of this module and of the ROS graph, node and robot graph benchmarks."""
+    from gesture_node.bench import ros_graph
+    from gesture_node.bench import node_processes
+    from gesture_node.bench import robot_graph
+    return {**TARGETS, **ros_graph.TARGETS, **node_processes.TARGETS,
+            **robot_graph.TARGETS}
+
+
+def node_bench_keys(full, model_path):
+    """Return the ``node_*`` keys of node_bench, or ``node_reason`` if the nodes cannot run."""
+    from gesture_node.bench import node_processes
+    try:
+        return {**node_processes.run_node_bench(quick=not full, model=model_path),
+                'node_reason': None}
+    except GestureError as e:
+        return {'node_reason': str(e)}
+
+
+def verdicts(result):
+    """Compare the measured figures with the targets."""
+    out = {}
+    for key, (op, bound) in all_targets().items():
+        value = result.get(key)
+        if value is None:
+            out[key] = None
+        else:
+            out[key] = bool(value >= bound) if op == '>=' else bool(value <= bound)
+    return out
+
+
+def run(model_path=None, seconds=60.0, full=False):
+    """Run every benchmark; return the result dict (``full``: the 10-minute robot fuzz)."""
+    from gesture_node.bench import ros_graph
+    from gesture_node.bench import robot_safety
+    from gesture_node.bench import robot_graph
+    # All four start processes of their own: before pinning (which they would inherit) and
+    # before torch is imported; the ROS graphs first, on a quiet machine.
+    others = ros_graph.run_graph_bench(quick=not full, model=model_path)
+    others.update(node_bench_keys(full, model_path))
+    others.update(robot_graph.run_robot_graph_bench(quick=not full, model=model_path))
+    others.update(robot_safety.run_robot_bench(quick=not full))
+    try:
+        from gesture_node.model import export as export_mod
+        from gesture_node.model import unet as model_mod
+    except ImportError as e:
+        raise GestureError(f'gesture bench compares onnxruntime with torch and needs the train '
+                           f'extra (pip install -r requirements-train.txt): {e}') from None
+    core = pin_to_one_core()
+    if model_path is None:
+        try:
+            model_path = runtime.default_model_path()
+            config = model_mod.ModelConfig.from_dict(
+                runtime.GestureModel.load(model_path).card['model_config'])
+        except GestureError:
+            model_path, config = None, model_mod.ModelConfig()
+    else:
+        config = model_mod.ModelConfig.from_dict(
+            runtime.GestureModel.load(model_path).card['model_config'])
+    with tempfile.TemporaryDirectory() as tmp:
+        bench_model = os.path.join(tmp, 'bench.onnx')
+        export_mod.export_random_model(config, bench_model, seed=0)
+        generator = export_mod.random_generator(config, seed=0).eval()
+        result = {'cpu_core': core, 'audio_seconds': seconds,
+                  'model_config': config.to_dict(),
+                  'model_flops_per_frame': model_mod.flops_per_frame(config),
+                  'matmul_gflops_single_core': matmul_gflops()}
+        result['mfcc_realtime_factor'] = bench_mfcc(seconds)
+        gen_result, model, mfcc = bench_generators(bench_model, generator, seconds)
+        result.update(gen_result)
+        achieved = result['model_flops_per_frame'] * result['generator_frames_per_s'] / 1e9
+        result['generator_gflops'] = achieved
+        result['generator_fraction_of_matmul_peak'] = achieved / result[
+            'matmul_gflops_single_core']
+        result.update(bench_streaming(model, mfcc))
+        result['peak_rss_mb'] = inference_peak_rss_mb(bench_model, seconds)
+    result.update(others)
+    result['benchmarked_model'] = model_path or 'random weights, default configuration'
+    result['frames_per_second_of_audio'] = frames.FPS
+    result['targets'] = {k: f'{op} {bound:g}' for k, (op, bound) in all_targets().items()}
+    result['meets_target'] = verdicts(result)
+    result['bench_peak_rss_mb_with_torch'] = peak_rss_kb() / 1024.0
+    return result
+
+
+def add_arguments(parser):
+    """Add the ``gesture bench`` options to ``parser``."""
+    parser.add_argument('--json', help='write the results to this JSON file')
+    parser.add_argument('--model', help='model .onnx whose configuration to benchmark (default: '
+                                        'the bundled model, else the default configuration)')
+    parser.add_argument('--seconds', type=float, default=60.0,
+                        help='seconds of audio per measurement (default 60)')
+    parser.add_argument('--full', action='store_true',
+                        help='full length: 10 minutes each of fuzzed robot input, of ROS graph '
+                             'streaming (one process) and of the live nodes in their own '
+                             'processes, 2 minutes per robot graph (default: about 3 minutes '
+                             'in all)')
+
+
+def main(args):
+    """Run ``gesture bench`` with parsed ``args``."""
+    if args.seconds <= 0:
+        raise GestureError('--seconds must be > 0')
+    result = run(args.model, args.seconds, args.full)
+    from gesture_node.bench import ros_graph
+    ros_graph.emit_json(result, args.json)

@@ -1,0 +1,308 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Gesture metrics (numpy and scipy.signal only): what ``gesture evaluate`` reports.
+
+Notation: p, g = predicted and ground-truth keypoints (T, J, 3) in metres at fps = 15, w the
+per-frame confidence of a keypoint (or a face frame) in [0, 1]. A metric without any data to
+measure (all weights 0, a constant signal, no beats) is None, never a made-up number.
+
+* ``masked_l1``: body / hand L1 = sum_{t,j,c} w_tj |p_tjc - g_tjc| / (3 sum_{t,j} w_tj): mean
+  absolute coordinate error in metres, tracker-lost keypoints excluded.
+* ``masked_l2``: face L2 = sum_{t,k} w_t (p_tk - g_tk)^2 / (52 sum_t w_t): mean squared error
+  of the blendshape weights, ``confidence_face``-masked.
+* ``pearson``: r = cov(a, b) / (std(a) std(b)). Lip sync: r of the predicted ``jawOpen`` with
+  the ground-truth jaw, and with ``loudness_db``: 20 log10 RMS of the audio in a 1/15 s window
+  centred on each frame (frame k at sample round(k 16000 / 15)), floored at -60 dBFS (the
+  audio is loudness-normalised to -20 dBFS of active speech, so the floor is deep silence).
+* ``beat_consistency`` (BC): motion beats m_i = local minima of the mean speed of the 6 arm
+  joints (shoulders, elbows, wrists) and the 42 hand keypoints (central differences, minima of
+  prominence >= 0.02 m/s, refined to sub-frame time by a parabola through three samples);
+  audio beats a_j = spectral-flux onsets of the 16 kHz audio (``audio_onsets``).
+  BC = mean_i exp(-min_j (m_i - a_j)^2 / (2 sigma^2)), sigma = 0.1 s: the variant of Li et al.
+  (AIST++, ICCV 2021), averaging over the motion beats, so motion that stops only where
+  speech has no onset scores low. (Averaging over the audio onsets instead rewards motion that
+  has minima everywhere.) None without motion beats or audio onsets.
+* ``audio_onsets``: |STFT| (512-sample Hann window, 160-sample = 10 ms hop, frames centred),
+  log-compressed log(1 + 1000 |X|); spectral flux = sum over bins of the positive increase from
+  the previous frame, scaled to max 1; a frame is an onset when it is the maximum within
+  ±30 ms, exceeds the mean within ±100 ms by 0.07, and is at least 100 ms after the previous
+  onset (the peak picking of Böck et al. 2012, as librosa's onset_detect).
+* ``l1_diversity`` (L1div, Li et al., Audio2Gestures, ICCV 2021): mean_{t,j,c} |x_tjc - x̄_jc|
+  with x̄ the clip's mean pose, over the body and hand keypoints: how far the motion moves
+  away from its average pose (0 for a constant pose).
+* ``mean_jerk``: mean over frames and keypoints of |x'''| (m/s³), x''' = the third finite
+  difference (x_{t+3} - 3 x_{t+2} + 3 x_{t+1} - x_t) fps³, |.| the 3-D norm; exact for cubics.
+* ``bone_length_error``: per frame, e_t = max_b |L_tb - L_b| / L_b over the 12 body bones, L_b
+  the canonical skeleton's (``skeleton.REST_BONE_LENGTHS``). The product target: no frame more
+  than 20 % off (``frames_over``).
+* ``rest_times``: pauses = runs of frames quieter than -45 dBFS lasting more than 0.5 s that
+  follow speech; for each, the time from the pause's first frame until the body's mean joint
+  distance to ``skeleton.rest_body()`` is below 0.05 m. A pause that ends (or a clip that ends)
+  before that gives no time and counts as not reached.
+* ``bootstrap_ci``: percentile bootstrap (2000 resamples, seed 0) of a mean, e.g. BC over
+  pooled motion beats: the interval that says whether two BC values differ at all.
+* ``frechet_distance`` (FGD with motion-encoder features, Yoon et al. 2020):
+  |mu_a - mu_b|^2 + tr(S_a + S_b - 2 (S_a S_b)^(1/2)) of Gaussians fitted to two feature sets.
+"""
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from gesture_node import frames
+from gesture_node import skeleton
+from gesture_node.audio import features
+
+BC_SIGMA = 0.1                  # s, beat consistency tolerance
+BEAT_PROMINENCE = 0.02          # m/s, smallest speed dip that counts as a motion beat
+LOUDNESS_FLOOR_DB = -60.0
+SILENCE_DB = -45.0              # quieter frames are silence (speech is at -20 dBFS)
+MIN_PAUSE_S = 0.5
+REST_EPSILON = 0.05             # m, mean body-joint distance that counts as "at rest"
+REST_TARGET_S = 0.5             # the product target: at rest within 0.5 s of a pause's start
+BONE_TOLERANCE = 0.2            # the product target: no bone more than 20 % off
+ONSET_N_FFT = 512
+ONSET_HOP = 160                 # 10 ms at 16 kHz
+ONSET_MAX_S = 0.03
+ONSET_AVG_S = 0.1
+ONSET_WAIT_S = 0.1
+ONSET_DELTA = 0.07
+ARM_JOINTS = tuple(frames.BODY[f'{side}_{joint}'] for side in frames.HAND_SIDES
+                   for joint in ('shoulder', 'elbow', 'wrist'))
+
+
+def keypoints(seq):
+    """Body and hand keypoints of a GestureSequence as one (T, 13 + 42, 3) array (float64)."""
+    t = len(seq)
+    return np.concatenate([seq.body, seq.hands.reshape(t, -1, 3)], axis=1).astype(np.float64)
+
+
+def masked_l1(pred, true, weights):
+    """Mean |pred - true| over (T, J, 3) coordinates weighted by (T, J) weights; None if none."""
+    pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
+    w = np.broadcast_to(np.asarray(weights, np.float64), pred.shape[:2])
+    total = w.sum() * pred.shape[2]
+    if total <= 0:
+        return None
+    return float((w[..., None] * np.abs(pred - true)).sum() / total)
+
+
+def masked_l2(pred, true, weights):
+    """Mean (pred - true)² over (T, K) values weighted per frame by (T,) weights; None if none."""
+    pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
+    w = np.asarray(weights, np.float64)
+    total = w.sum() * pred.shape[1]
+    if total <= 0:
+        return None
+    return float((w[:, None] * (pred - true) ** 2).sum() / total)
+
+
+def pearson(a, b):
+    """Pearson correlation of two equal-length signals; None if shorter than 3 or constant."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f'pearson: shapes {a.shape} and {b.shape} differ or are not 1-D')
+    if a.size < 3:
+        return None
+    a, b = a - a.mean(), b - b.mean()
+    norm = np.sqrt((a * a).sum() * (b * b).sum())
+    if norm <= 1e-12 * max(a.size, 1):
+        return None
+    return float((a * b).sum() / norm)
+
+
+def loudness_db(audio_16k, n_frames):
+    """RMS level (dBFS) of mono 16 kHz audio in a 1/15 s window on each of ``n_frames`` frames."""
+    x = np.asarray(audio_16k, np.float64)
+    c = np.concatenate([[0.0], np.cumsum(x * x)])
+    centres = features.frame_centres(n_frames)
+    half = features.SAMPLE_RATE // (2 * frames.FPS)
+    lo = np.clip(centres - half, 0, x.size)
+    hi = np.clip(centres + half, 0, x.size)
+    rms = np.sqrt((c[hi] - c[lo]) / np.maximum(hi - lo, 1))
+    return 20.0 * np.log10(np.maximum(rms, 10.0 ** (LOUDNESS_FLOOR_DB / 20.0)))
+
+
+def onset_strength(audio_16k):
+    """Spectral flux of mono 16 kHz audio, one value per 10 ms hop (frame i at i * 10 ms)."""
+    x = np.asarray(audio_16k, np.float64)
+    half = ONSET_N_FFT // 2
+    padded = np.concatenate([np.zeros(half), x, np.zeros(half)])
+    n = 1 + x.size // ONSET_HOP
+    starts = np.arange(n) * ONSET_HOP
+    window = np.hanning(ONSET_N_FFT + 2)[1:-1]
+    windows = padded[starts[:, None] + np.arange(ONSET_N_FFT)] * window
+    spectrum = np.log1p(1000.0 * np.abs(np.fft.rfft(windows, axis=1)) / window.sum())
+    flux = np.zeros(n)
+    flux[1:] = np.maximum(spectrum[1:] - spectrum[:-1], 0.0).sum(axis=1)
+    peak = flux.max(initial=0.0)
+    return flux / peak if peak > 0 else flux
+
+
+def audio_onsets(audio_16k):
+    """Onset times (s) of mono 16 kHz audio: peak-picked spectral flux (see module docstring)."""
+    flux = onset_strength(audio_16k)
+    hop_s = ONSET_HOP / features.SAMPLE_RATE
+    w_max, w_avg, wait = (int(round(s / hop_s))
+                          for s in (ONSET_MAX_S, ONSET_AVG_S, ONSET_WAIT_S))
+    onsets, last = [], -wait - 1
+    for i in range(1, flux.size):
+        if flux[i] <= 0 or i - last <= wait:
+            continue
+        lo, hi = max(0, i - w_max), min(flux.size, i + w_max + 1)
+        if flux[i] < flux[lo:hi].max():
+            continue
+        avg = flux[max(0, i - w_avg):min(flux.size, i + w_avg + 1)].mean()
+        if flux[i] >= avg + ONSET_DELTA:
+            onsets.append(i * hop_s)
+            last = i
+    return np.array(onsets)
+
+
+def arm_speed(seq):
+    """Mean speed (m/s) of the 6 arm joints and 42 hand keypoints per frame, (T,)."""
+    t = len(seq)
+    points = np.concatenate([seq.body[:, ARM_JOINTS], seq.hands.reshape(t, -1, 3)], axis=1)
+    if t < 2:
+        return np.zeros(t)
+    velocity = np.gradient(points.astype(np.float64), axis=0) * seq.fps
+    return np.linalg.norm(velocity, axis=-1).mean(axis=1)
+
+
+def motion_beats(seq, prominence=BEAT_PROMINENCE):
+    """Return the times (s) of the local minima of :func:`arm_speed`, to sub-frame precision."""
+    speed = arm_speed(seq)
+    idx, _ = find_peaks(-speed, prominence=prominence)
+    times = []
+    for i in idx:
+        a, b, c = speed[i - 1], speed[i], speed[i + 1]
+        curvature = a - 2.0 * b + c
+        offset = 0.5 * (a - c) / curvature if curvature > 0 else 0.0
+        times.append((i + float(np.clip(offset, -0.5, 0.5))) / seq.fps)
+    return np.array(times)
+
+
+def beat_scores(motion_times, audio_times, sigma=BC_SIGMA):
+    """Per motion beat: exp(-d² / (2 sigma²)), d = distance to the nearest audio beat."""
+    m = np.asarray(motion_times, np.float64).reshape(-1)
+    a = np.sort(np.asarray(audio_times, np.float64).reshape(-1))
+    if m.size == 0 or a.size == 0:
+        return np.zeros(0)
+    d = np.min(np.abs(m[:, None] - a[None, :]), axis=1)
+    return np.exp(-d ** 2 / (2.0 * sigma ** 2))
+
+
+def beat_consistency(motion_times, audio_times, sigma=BC_SIGMA):
+    """BC = mean of :func:`beat_scores`; None without motion beats or audio beats."""
+    scores = beat_scores(motion_times, audio_times, sigma)
+    return float(scores.mean()) if scores.size else None
+
+
+def l1_diversity(points):
+    """L1div of (T, J, 3) keypoints: mean |x_t - mean pose| over coordinates; None if empty."""
+    x = np.asarray(points, np.float64)
+    if x.shape[0] == 0:
+        return None
+    return float(np.abs(x - x.mean(axis=0)).mean())
+
+
+def mean_jerk(points, fps=frames.FPS):
+    """Mean norm of the third time derivative (m/s³) of (T, J, 3) keypoints; None if T < 4."""
+    x = np.asarray(points, np.float64)
+    if x.shape[0] < 4:
+        return None
+    jerk = (x[3:] - 3.0 * x[2:-1] + 3.0 * x[1:-2] - x[:-3]) * fps ** 3
+    return float(np.linalg.norm(jerk, axis=-1).mean())
+
+
+def bone_length_error(body, reference=skeleton.REST_BONE_LENGTHS):
+    """Per frame, the largest relative bone-length deviation from ``reference``, (T,)."""
+    lengths = skeleton.bone_lengths(np.asarray(body, np.float64))
+    return np.max(np.abs(lengths - reference) / reference, axis=-1)
+
+
+def frames_over(errors, tolerance=BONE_TOLERANCE):
+    """Fraction of frames whose error exceeds ``tolerance``; None without frames."""
+    errors = np.asarray(errors)
+    return float(np.mean(errors > tolerance)) if errors.size else None
+
+
+def pauses(loudness, fps=frames.FPS, silence_db=SILENCE_DB, min_pause_s=MIN_PAUSE_S):
+    """
+    Return the [first, stop) frame runs below ``silence_db`` longer than ``min_pause_s``.
+
+    Only runs that follow speech count (a clip's leading silence is not a pause).
+    """
+    quiet = np.asarray(loudness) < silence_db
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], quiet.astype(np.int8), [0]])))
+    runs = zip(edges[::2], edges[1::2])
+    return [(int(a), int(b)) for a, b in runs if a > 0 and (b - a) / fps > min_pause_s]
+
+
+def rest_distance(body):
+    """Mean distance (m) of the 13 body joints from the canonical rest pose, per frame."""
+    return np.linalg.norm(np.asarray(body, np.float64) - skeleton.rest_body(), axis=-1).mean(-1)
+
+
+def rest_times(body, loudness, fps=frames.FPS, epsilon=REST_EPSILON):
+    """
+    For each pause of ``loudness``: seconds until the body is within ``epsilon`` of rest.
+
+    Returns (times of the pauses where rest was reached, number of pauses).
+    """
+    distance = rest_distance(body)
+    found, spans = [], pauses(loudness, fps)
+    for first, stop in spans:
+        at_rest = np.flatnonzero(distance[first:stop] < epsilon)
+        if at_rest.size:
+            found.append(at_rest[0] / fps)
+    return found, len(spans)
+
+
+def rest_in_time(times, n_pauses, limit_s=REST_TARGET_S):
+    """Fraction of ``n_pauses`` whose rest time (of ``times``) is at most ``limit_s``; or None."""
+    return sum(t <= limit_s for t in times) / n_pauses if n_pauses else None
+
+
+def _sqrtm_psd(s):
+    """Square root of a symmetric positive semi-definite matrix (eigenvalues clipped at 0)."""
+    values, vectors = np.linalg.eigh((s + s.T) / 2.0)
+    return (vectors * np.sqrt(np.clip(values, 0.0, None))) @ vectors.T
+
+
+def frechet_distance(a, b):
+    """Fréchet distance of Gaussians fitted to feature sets a (N, D) and b (M, D); N, M >= 2."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or min(len(a), len(b)) < 2:
+        raise ValueError(f'frechet_distance: need (N, D) and (M, D) with N, M >= 2, got '
+                         f'{a.shape} and {b.shape}')
+    mu_a, mu_b = a.mean(axis=0), b.mean(axis=0)
+    s_a, s_b = np.cov(a, rowvar=False), np.cov(b, rowvar=False)
+    root_a = _sqrtm_psd(s_a)
+    # tr (S_a S_b)^(1/2) = tr (S_a^(1/2) S_b S_a^(1/2))^(1/2), a symmetric PSD product
+    cross = np.trace(_sqrtm_psd(root_a @ s_b @ root_a))
+    value = float(((mu_a - mu_b) ** 2).sum() + np.trace(s_a) + np.trace(s_b) - 2.0 * cross)
+    return max(value, 0.0)
+
+
+def bootstrap_ci(values, n=2000, level=0.95, seed=0):
+    """Percentile bootstrap interval of the mean of ``values``: (low, high); None if empty."""
+    x = np.asarray(values, np.float64).reshape(-1)
+    if x.size == 0:
+        return None
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, (n, x.size))].mean(axis=1)
+    tail = 50.0 * (1.0 - level)
+    return float(np.percentile(means, tail)), float(np.percentile(means, 100.0 - tail))

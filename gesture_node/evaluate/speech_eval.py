@@ -1,0 +1,177 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``gesture evaluate ... --speech PATH ...``: the models on real speech that has no motion capture.
+
+Held-out speech *with* motion is scarce (12.7 s of BEAT2 take 1), while beat consistency is a
+mean over motion beats - a few dozen of them on such a clip, so its sampling error (±0.07) is as
+large as the differences the table is read for. Real speech alone is plentiful (BEAT2 takes
+2-5, LJ Speech), and the reference-free metrics need no motion: BC, beats/s, L1div, arm speed,
+jaw with loudness, rest after pauses, bone lengths. So ``--speech`` adds one table over those
+files, with a 95 % percentile-bootstrap interval of BC (:func:`metrics.bootstrap_ci`, over
+the pooled motion beats), and rows
+
+* each model (the same generation as in the main tables),
+* ``mean pose`` (no motion beats, so no BC: it never moves),
+* ``wrong audio``: real motion (the ground truth of the first DATA folder's clips whose arms
+  are tracked, joined and repeated cyclically) laid under each speech file: how real motion
+  that ignores this speech scores - the chance level of BC for this speech.
+"""
+
+import os
+
+import numpy as np
+
+from gesture_node import frames
+from gesture_node.audio import features
+from gesture_node.audio import io
+from gesture_node.errors import GestureError
+from gesture_node.evaluate import metrics
+from gesture_node.evaluate import tables
+
+AUDIO_EXTENSIONS = ('.wav', '.flac', '.mp3', '.ogg')
+COLUMNS = (
+    ('bc', 'BC', '{:.3f}', 'beat consistency, sigma 0.1 s (pooled over motion beats)'),
+    ('bc_ci', 'BC 95 % CI', '[{:.3f}, {:.3f}]', 'bootstrap interval of BC'),
+    ('motion_beats', 'beats', '{:d}', 'motion beats the BC averages over'),
+    ('beats_per_s', 'beats/s', '{:.2f}', 'motion beats per second'),
+    ('arm_speed', 'arm m/s', '{:.3f}', 'mean speed of the arm joints and hand keypoints'),
+    ('l1div', 'L1div', '{:.4f}', 'L1 diversity (m), mean over files'),
+    ('jaw_r_loudness', 'jaw~dB', '{:+.2f}', 'Pearson r of jawOpen with loudness, mean'),
+    ('rest_reached', 'rested', '{:.0%}', 'fraction of pauses > 0.5 s that reach rest'),
+    ('rest_in_time', 'rest<=0.5s', '{:.0%}',
+     'fraction of pauses > 0.5 s at rest within 0.5 s of their start (the target)'),
+    ('bone_frames_over_20', 'bone>20%', '{:.1%}', 'frames with a bone more than 20 % off'),
+)
+
+
+def speech_files(paths):
+    """Audio files named by ``paths`` (files, or folders searched one level); sorted, unique."""
+    found = []
+    for path in paths:
+        path = os.fspath(path)
+        if os.path.isdir(path):
+            found += [os.path.join(path, f) for f in sorted(os.listdir(path))
+                      if f.lower().endswith(AUDIO_EXTENSIONS)]
+        elif os.path.isfile(path):
+            found.append(path)
+        else:
+            raise GestureError(f'--speech {path}: no such file or folder')
+    if not found:
+        raise GestureError(f'--speech {" ".join(map(str, paths))}: no audio files '
+                           f'({", ".join(AUDIO_EXTENSIONS)})')
+    return sorted(set(found))
+
+
+class SpeechClip:
+    """One speech file: 16 kHz samples (loudness-normalised), its MFCC and loudness."""
+
+    def __init__(self, path):
+        self.path = path
+        self.name = os.path.splitext(os.path.basename(path))[0]
+        self.audio, _ = io.load_audio(path, features.SAMPLE_RATE)
+        self.mfcc = features.mfcc(self.audio)
+        if len(self.mfcc) < 4:
+            raise GestureError(f'{path}: {len(self.mfcc)} frames of speech is too short')
+        self.loudness = metrics.loudness_db(self.audio, len(self.mfcc))
+
+
+def wrong_audio_motion(real_sequences, lengths):
+    """Cut real motion (joined, cyclic) into sequences of ``lengths`` frames, one after another."""
+    joined = {k: np.concatenate([s.arrays()[k] for s in real_sequences])
+              for k in real_sequences[0].arrays()}
+    total = len(joined['body'])
+    out, start = [], 0
+    for n in lengths:
+        index = (start + np.arange(n)) % total
+        out.append(frames.GestureSequence(**{k: v[index] for k, v in joined.items()}))
+        start += n
+    return out
+
+
+def sequence_metrics(sequences, speech):
+    """Score ``sequences`` (one per speech clip) on ``speech``: the COLUMNS of one row."""
+    scores, beats, speed, div, jaw, bones = [], 0, [], [], [], []
+    rested, pauses = [], 0
+    seconds = 0.0
+    for seq, clip in zip(sequences, speech):
+        t = min(len(seq), len(clip.loudness))
+        seq = seq.frames_between(0, t)
+        times = metrics.motion_beats(seq)
+        beats += len(times)
+        scores.append(metrics.beat_scores(times, metrics.audio_onsets(clip.audio)))
+        seconds += t / seq.fps
+        speed.append(metrics.arm_speed(seq).mean())
+        div.append(metrics.l1_diversity(metrics.keypoints(seq)))
+        r = metrics.pearson(seq.face[:, frames.FACE['jawOpen']], clip.loudness[:t])
+        if r is not None:
+            jaw.append(r)
+        found, n = metrics.rest_times(seq.body, clip.loudness[:t])
+        rested, pauses = rested + found, pauses + n
+        bones.append(metrics.bone_length_error(seq.body))
+    pooled = np.concatenate(scores)
+    return {
+        'bc': float(pooled.mean()) if pooled.size else None,
+        'bc_ci': metrics.bootstrap_ci(pooled),
+        'motion_beats': int(pooled.size),
+        'beats_per_s': beats / seconds,
+        'arm_speed': float(np.mean(speed)),
+        'l1div': float(np.mean(div)),
+        'jaw_r_loudness': float(np.mean(jaw)) if jaw else None,
+        'rest_reached': len(rested) / pauses if pauses else None,
+        'rest_in_time': metrics.rest_in_time(rested, pauses),
+        'bone_frames_over_20': metrics.frames_over(np.concatenate(bones)),
+    }
+
+
+def evaluate_speech(rows_models, paths, real_sequences, mean_pose, log=None):
+    """
+    Score the models on speech files; return the report (data, files, seconds, rows).
+
+    ``rows_models``: [(row name, runtime.GestureModel)]; ``real_sequences``: real motion for
+    the wrong-audio row (empty: no such row); ``mean_pose(n_frames)`` -> GestureSequence.
+    """
+    speech = [SpeechClip(p) for p in speech_files(paths)]
+    seconds = sum(len(c.mfcc) for c in speech) / frames.FPS
+    if log:
+        log(f'speech: {len(speech)} files, {seconds:.1f} s')
+    rows = {}
+    for name, model in rows_models:
+        rows[name] = sequence_metrics([model.generate(c.mfcc) for c in speech], speech)
+        if log:
+            log(f'speech: {name} done')
+    rows['mean pose'] = sequence_metrics([mean_pose(len(c.mfcc)) for c in speech], speech)
+    if real_sequences:
+        motion = wrong_audio_motion(real_sequences, [len(c.mfcc) for c in speech])
+        rows['wrong audio'] = sequence_metrics(motion, speech)
+    return {'data': [os.fspath(p) for p in paths], 'files': [c.name for c in speech],
+            'seconds': round(seconds, 2),
+            'columns': {key: desc for key, _, _, desc in COLUMNS}, 'rows': rows}
+
+
+def format_table(report):
+    """Format a speech report as a fixed-width table."""
+    def cell(key, fmt, value):
+        if value is None:
+            return '-'
+        return fmt.format(*value) if key == 'bc_ci' else fmt.format(value)
+    lines = tables.text_table(
+        [header for _, header, _, _ in COLUMNS],
+        [(name, [cell(key, fmt, row.get(key)) for key, _, fmt, _ in COLUMNS])
+         for name, row in report['rows'].items()])
+    lines.append(f'real speech without motion: {len(report["files"])} file(s), '
+                 f'{report["seconds"]:.1f} s from {", ".join(report["data"])}')
+    return '\n'.join(lines)

@@ -1,0 +1,219 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The model card: ``NAME.json`` beside ``NAME.onnx``, everything needed to use the network.
+
+Fields (all required):
+
+* ``format_version`` (int), ``name``, ``created`` (ISO 8601 UTC),
+* ``frame_layout``: ``body_joints``, ``hand_joints``, ``face_blendshapes`` (frames.py's names),
+* ``fps`` (15) and ``features``: the MFCC settings the network was trained on,
+* ``input_normalization``: ``mean``/``std`` of the 28 features,
+* ``output_normalization``: ``mean``/``std`` per decoder (``face`` 52, ``body`` 42, ``hands`` 126);
+  the network predicts (x - mean) / std,
+* ``model_config`` (model.ModelConfig.to_dict()), ``receptive_field``, ``pooling_factor``,
+* ``onnx_sha256``: the hash of the ONNX file this card describes,
+* ``training`` (free-form: data and how it was made, iterations, wall time) and ``metrics``.
+
+:func:`load_model_files` refuses anything that does not add up, with one clear line.
+"""
+
+import datetime
+import hashlib
+import json
+import os
+
+import numpy as np
+
+from gesture_node import frames
+from gesture_node.audio import features
+from gesture_node.errors import GestureError
+
+FORMAT_VERSION = 1
+DECODER_PARTS = ('face', 'body', 'hands')
+REQUIRED_FIELDS = (
+    'format_version', 'name', 'created', 'frame_layout', 'fps', 'features',
+    'input_normalization', 'output_normalization', 'model_config', 'receptive_field',
+    'pooling_factor', 'onnx_sha256', 'training', 'metrics',
+)
+TARGET_STD_FLOOR = 1e-4
+
+
+def frame_layout():
+    """Return the joint and blendshape names of this gesture_node (frames.py)."""
+    return {'body_joints': list(frames.BODY_JOINTS), 'hand_joints': list(frames.HAND_JOINTS),
+            'face_blendshapes': list(frames.FACE_BLENDSHAPES)}
+
+
+def feature_config():
+    """Return the MFCC settings of gesture_node.audio.features, as recorded in a card."""
+    return {'sample_rate': features.SAMPLE_RATE, 'window': features.WINDOW,
+            'n_fft': features.N_FFT, 'n_mels': features.N_MELS, 'n_mfcc': features.N_MFCC,
+            'fmin': features.FMIN, 'fmax': features.FMAX, 'feature_dim': features.FEATURE_DIM}
+
+
+def output_dims():
+    """Size of each decoder's output vector."""
+    return {'face': frames.FACE_DIM, 'body': frames.BODY_DIM, 'hands': frames.HANDS_DIM}
+
+
+class TargetNormalizer:
+    """Standardisation of one decoder's output vectors: the network predicts (x - mean) / std."""
+
+    def __init__(self, mean, std, name='target'):
+        mean = np.asarray(mean, np.float64).reshape(-1)
+        std = np.asarray(std, np.float64).reshape(-1)
+        if mean.shape != std.shape:
+            raise GestureError(f'{name} normalisation: mean has {mean.size} values, std '
+                               f'{std.size}')
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std))) or np.any(std < 0):
+            raise GestureError(f'{name} normalisation: mean/std must be finite and std >= 0')
+        self.mean = mean.astype(np.float32)
+        self.std = np.maximum(std, TARGET_STD_FLOOR).astype(np.float32)
+
+    def __len__(self):
+        return self.mean.size
+
+    def apply(self, x):
+        """Physical (T, D) -> normalised, float32."""
+        return ((np.asarray(x, np.float32) - self.mean) / self.std).astype(np.float32)
+
+    def invert(self, x):
+        """Normalised (T, D) -> physical, float32."""
+        return (np.asarray(x, np.float32) * self.std + self.mean).astype(np.float32)
+
+    def to_dict(self):
+        """JSON-ready {'mean': [...], 'std': [...]}."""
+        return {'mean': [float(v) for v in self.mean], 'std': [float(v) for v in self.std]}
+
+    @classmethod
+    def from_dict(cls, d, name='target'):
+        """Inverse of :meth:`to_dict`."""
+        if not isinstance(d, dict) or 'mean' not in d or 'std' not in d:
+            raise GestureError(f'{name} normalisation: expected "mean" and "std"')
+        try:
+            return cls(d['mean'], d['std'], name)
+        except (TypeError, ValueError):
+            raise GestureError(f'{name} normalisation: mean/std are not numbers') from None
+
+
+def sha256_bytes(data):
+    """Hex SHA-256 of ``data``."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def card_path(onnx_path):
+    """``X.json`` for ``X.onnx``."""
+    return os.path.splitext(os.fspath(onnx_path))[0] + '.json'
+
+
+def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
+              input_normalization, output_normalization, training=None, metrics=None):
+    """Assemble a card dict (normalisations as to_dict() dicts or objects with one)."""
+    def as_dict(n):
+        return n.to_dict() if hasattr(n, 'to_dict') else dict(n)
+    return {
+        'format_version': FORMAT_VERSION,
+        'name': str(name),
+        'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
+        'frame_layout': frame_layout(),
+        'fps': frames.FPS,
+        'features': feature_config(),
+        'input_normalization': as_dict(input_normalization),
+        'output_normalization': {part: as_dict(output_normalization[part])
+                                 for part in DECODER_PARTS},
+        'model_config': dict(model_config),
+        'receptive_field': int(receptive_field),
+        'pooling_factor': int(pooling_factor),
+        'onnx_sha256': str(onnx_sha256),
+        'training': dict(training or {}),
+        'metrics': dict(metrics or {}),
+    }
+
+
+def write_card(path, card):
+    """Write ``card`` as JSON to ``path`` (atomically), after checking it."""
+    check_card(card, path)
+    tmp = f'{path}.tmp'
+    with open(tmp, 'w', encoding='utf-8') as f:
+        json.dump(card, f, indent=2, sort_keys=False)
+        f.write('\n')
+    os.replace(tmp, path)
+
+
+def check_card(card, where):
+    """Raise GestureError unless ``card`` is complete and fits this gesture_node."""
+    if not isinstance(card, dict):
+        raise GestureError(f'{where}: model card is not a JSON object')
+    missing = [k for k in REQUIRED_FIELDS if k not in card]
+    if missing:
+        raise GestureError(f'{where}: model card lacks {", ".join(missing)}')
+    if card['format_version'] != FORMAT_VERSION:
+        raise GestureError(f'{where}: model card format_version {card["format_version"]!r} '
+                           f'is not supported (this gesture_node reads {FORMAT_VERSION})')
+    layout = card['frame_layout']
+    if not isinstance(layout, dict) or layout != frame_layout():
+        diff = [k for k, v in frame_layout().items()
+                if not isinstance(layout, dict) or layout.get(k) != v]
+        raise GestureError(f'{where}: model frame layout differs from this gesture_node '
+                           f'({", ".join(diff) or "frame_layout"} do not match frames.py)')
+    if card['fps'] != frames.FPS:
+        raise GestureError(f'{where}: model runs at {card["fps"]} fps, gesture_node at '
+                           f'{frames.FPS}')
+    if card['features'] != feature_config():
+        raise GestureError(f'{where}: model was trained on other audio features '
+                           f'({card["features"]}) than gesture_node computes ({feature_config()})')
+    try:
+        features.FeatureNormalizer.from_dict(card['input_normalization'])
+    except GestureError as e:
+        raise GestureError(f'{where}: input_normalization: {e}') from None
+    out_norm = card['output_normalization']
+    if not isinstance(out_norm, dict):
+        raise GestureError(f'{where}: output_normalization must map face/body/hands to mean/std')
+    for part, dim in output_dims().items():
+        n = TargetNormalizer.from_dict(out_norm.get(part), name=f'{where}: {part} output')
+        if len(n) != dim:
+            raise GestureError(f'{where}: {part} output normalisation has {len(n)} values, '
+                               f'expected {dim}')
+    for key in ('receptive_field', 'pooling_factor'):
+        if not isinstance(card[key], int) or card[key] < (1 if key == 'pooling_factor' else 0):
+            raise GestureError(f'{where}: {key} must be a non-negative integer')
+    for key in ('model_config', 'training', 'metrics'):
+        if not isinstance(card[key], dict):
+            raise GestureError(f'{where}: {key} must be a JSON object')
+
+
+def load_model_files(onnx_path):
+    """Return (card dict, ONNX bytes) for ``onnx_path``, refusing a missing or mismatched card."""
+    onnx_path = os.fspath(onnx_path)
+    if not os.path.isfile(onnx_path):
+        raise GestureError(f'no model at {onnx_path}')
+    json_path = card_path(onnx_path)
+    if not os.path.isfile(json_path):
+        raise GestureError(f'{onnx_path} has no model card {os.path.basename(json_path)} '
+                           f'beside it')
+    try:
+        with open(json_path, encoding='utf-8') as f:
+            card = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise GestureError(f'{json_path}: unreadable model card ({e})') from None
+    check_card(card, json_path)
+    with open(onnx_path, 'rb') as f:
+        data = f.read()
+    if sha256_bytes(data) != card['onnx_sha256']:
+        raise GestureError(f'{json_path} does not describe {os.path.basename(onnx_path)} '
+                           f'(onnx_sha256 mismatch: the ONNX file was changed or replaced)')
+    return card, data

@@ -1,0 +1,177 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Generator inference on onnxruntime (CPU, no torch): MFCC frames in, gesture frames out.
+
+:meth:`GestureModel.generate` = normalise the features with the card's statistics -> run the
+network -> denormalise (face clipped to [0, 1]) -> Gaussian smoothing σ = 1.5 frames of body,
+head rotation and hands -> :class:`gesture_node.frames.GestureSequence`.
+
+Any length works. Inputs longer than ``chunk_frames`` run in chunks: each chunk's window starts on
+the pooling grid at least ``receptive_field`` frames before its first frame and ends
+``receptive_field`` frames after its last, so every output frame sees exactly the inputs it sees
+in a single run (equal to float precision) while memory stays bounded.
+"""
+
+import os
+
+import numpy as np
+import onnxruntime as ort
+
+from gesture_node import frames
+from gesture_node import share
+from gesture_node import skeleton
+from gesture_node import smoothing
+from gesture_node.audio import features
+from gesture_node.errors import GestureError
+from gesture_node.model import card as card_mod
+
+DEFAULT_MODEL = 'default.onnx'
+DEFAULT_CHUNK_FRAMES = 4096
+INPUT_NAME = 'mfcc'
+OUTPUT_NAMES = ('face', 'body', 'hands')
+SMOOTHING_SIGMA = 1.5
+
+
+def _model_dirs():
+    """Folders that may hold the bundled model: the source tree's, then the installed share."""
+    return [str(folder) for folder in share.shipped_dirs('models')]
+
+
+def default_model_path():
+    """Path of the bundled ``models/default.onnx``; GestureError if there is none."""
+    candidates = [os.path.join(d, DEFAULT_MODEL) for d in _model_dirs()]
+    for path in candidates:
+        if os.path.isfile(path):
+            return path
+    raise GestureError(f'no model at {" or ".join(candidates)}; train one with `gesture train` '
+                       f'or pass --model')
+
+
+def _session(data, threads):
+    """Return an onnxruntime CPU session on ``threads`` intra-op threads that never spin."""
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = int(threads)
+    options.inter_op_num_threads = 1
+    # A node runs the network 15 times a second for a few ms: pool threads that spin between
+    # runs (onnxruntime's default) would burn a core for nothing.
+    options.add_session_config_entry('session.intra_op.allow_spinning', '0')
+    options.add_session_config_entry('session.inter_op.allow_spinning', '0')
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.log_severity_level = 3
+    return ort.InferenceSession(data, options, providers=['CPUExecutionProvider'])
+
+
+class GestureModel:
+    """A loaded ``NAME.onnx`` + ``NAME.json``: run it with :meth:`generate`."""
+
+    def __init__(self, card, onnx_data, threads=1, chunk_frames=DEFAULT_CHUNK_FRAMES,
+                 where='model'):
+        if int(threads) < 1:
+            raise GestureError(f'threads must be >= 1, not {threads}')
+        self.card = card
+        self.path = where
+        self.receptive_field = int(card['receptive_field'])
+        self.pooling_factor = int(card['pooling_factor'])
+        self.input_normalizer = features.FeatureNormalizer.from_dict(card['input_normalization'])
+        self.input_dim = len(self.input_normalizer.mean)
+        self.output_normalizers = {
+            part: card_mod.TargetNormalizer.from_dict(card['output_normalization'][part], part)
+            for part in OUTPUT_NAMES}
+        self.chunk_frames = self._check_chunk(chunk_frames)
+        try:
+            self.session = _session(onnx_data, threads)
+        except Exception as e:  # onnxruntime raises its own types for corrupt graphs
+            raise GestureError(f'{where}: not a loadable ONNX model ({e})') from None
+        inputs = [i.name for i in self.session.get_inputs()]
+        outputs = [o.name for o in self.session.get_outputs()]
+        if inputs != [INPUT_NAME] or outputs != list(OUTPUT_NAMES):
+            raise GestureError(f'{where}: ONNX has inputs {inputs} and outputs {outputs}, '
+                               f'expected [{INPUT_NAME!r}] and {list(OUTPUT_NAMES)}')
+
+    @classmethod
+    def load(cls, path=None, threads=1, chunk_frames=DEFAULT_CHUNK_FRAMES):
+        """Load ``path`` (default: :func:`default_model_path`) and the card beside it."""
+        path = os.fspath(path) if path is not None else default_model_path()
+        card, data = card_mod.load_model_files(path)
+        return cls(card, data, threads=threads, chunk_frames=chunk_frames, where=path)
+
+    @property
+    def name(self):
+        """Return the card's model name."""
+        return self.card['name']
+
+    def _check_chunk(self, chunk_frames):
+        chunk = int(chunk_frames)
+        if chunk < self.pooling_factor or chunk % self.pooling_factor:
+            raise GestureError(f'chunk_frames must be a positive multiple of '
+                               f'{self.pooling_factor}, not {chunk_frames}')
+        return chunk
+
+    def _check_features(self, x, what):
+        x = np.asarray(x)
+        if x.ndim != 2 or x.shape[1] != self.input_dim:
+            raise GestureError(f'{what} have shape {x.shape}, expected (T, {self.input_dim})')
+        if x.shape[0] == 0:
+            raise GestureError(f'{what}: no frames (the audio is shorter than one frame)')
+        if not np.all(np.isfinite(x)):
+            raise GestureError(f'{what} contain NaN or inf values')
+        return np.ascontiguousarray(x, dtype=np.float32)
+
+    def _run_window(self, x):
+        """One network run on (T, 28) normalised frames; normalised (T, C) outputs."""
+        out = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: np.ascontiguousarray(x.T[None])})
+        return [o[0].T for o in out]
+
+    def run_normalized(self, x, chunk_frames=None):
+        """
+        Network on (T, 28) normalised features -> face (T,52), body (T,42), hands (T,126).
+
+        Outputs are float32 in physical units (metres, radians, blendshape weights in [0, 1]),
+        not smoothed.
+        """
+        x = self._check_features(x, 'normalised features')
+        chunk = self.chunk_frames if chunk_frames is None else self._check_chunk(chunk_frames)
+        t, r, p = len(x), self.receptive_field, self.pooling_factor
+        if t <= chunk:
+            parts = self._run_window(x)
+        else:
+            pieces = []
+            for start in range(0, t, chunk):
+                end = min(t, start + chunk)
+                a = max(0, start - r) // p * p
+                b = min(t, end + r)
+                pieces.append([o[start - a:end - a] for o in self._run_window(x[a:b])])
+            parts = [np.concatenate(column) for column in zip(*pieces)]
+        face, body, hands = (self.output_normalizers[name].invert(o)
+                             for name, o in zip(OUTPUT_NAMES, parts))
+        return np.clip(face, 0.0, 1.0), body, hands
+
+    def generate(self, mfcc, chunk_frames=None, sigma=SMOOTHING_SIGMA, on_skeleton=True):
+        """
+        Raw (T, 28) MFCC features -> a smoothed GestureSequence of T frames.
+
+        Body, head rotation and hands get the σ = 1.5 Gaussian; then (``on_skeleton``) every
+        bone is set to the canonical skeleton's length (skeleton.constrain_to_skeleton).
+        """
+        mfcc = self._check_features(mfcc, 'MFCC features')
+        face, body, hands = self.run_normalized(self.input_normalizer.apply(mfcc), chunk_frames)
+        seq = frames.GestureSequence.from_decoder_vectors(
+            face, smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma))
+        if on_skeleton:
+            seq.body, seq.hands = skeleton.constrain_to_skeleton(seq.body, seq.hands)
+        return seq

@@ -1,0 +1,163 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+What the launch files in launch/ share, so that each one only says what is its own.
+
+A launch file lists its ARGUMENTS ((name, default, description) triples), names its graph
+config (config/sim.yaml or config/dynamixel.yaml, the files ``gesture run`` uses) and writes a
+``nodes(launch)`` function that returns its nodes once the arguments' values are known::
+
+    def nodes(launch):
+        return [launch.node('gesture', mode='live', model=launch.arg('model')),
+                ..., *launch.robot_display(launch.arg('robot'))]
+
+    def generate_launch_description():
+        return launch_description(ARGUMENTS, 'sim.yaml', nodes)
+
+:func:`launch_description` declares the arguments (``use_sim_time`` is required of every
+launch file) and runs ``nodes`` in an OpaqueFunction. :meth:`Launch.node` starts a package
+node by its ROS name (its executable from gesture_node.ros.registry.NODE_TYPES) with the parameters
+config/NODE.yaml, then the graph config, then ``use_sim_time`` and the overrides, all from the
+installed share folder. :meth:`Launch.robot_display` is robot_state_publisher with the URDF's
+text as ``robot_description`` plus the static transform that places ``gesture_body`` beside the
+robot's root link.
+
+``launch``, ``launch_ros`` and ``ament_index_python`` are imported inside the functions, when
+``ros2 launch`` runs them: importing this module (the core package, its tests) needs none.
+"""
+
+import os
+
+from gesture_node import share
+from gesture_node.errors import GestureError
+from gesture_node.ros.registry import NODE_TYPES
+
+PACKAGE = 'gesture_node'
+GESTURE_BODY_OFFSET_Y = '1.0'     # gesture_body is placed 1 m to the robot's left (m)
+TRUE_WORDS = ('true', '1', 'yes', 'on')
+FALSE_WORDS = ('false', '0', 'no', 'off')
+
+
+def truth(name, text):
+    """Parse launch argument ``name``'s text as a boolean; GestureError if it is not one."""
+    word = str(text).strip().lower()
+    if word not in TRUE_WORDS + FALSE_WORDS:
+        raise GestureError(f'launch argument {name}:={text!r} is not true or false')
+    return word in TRUE_WORDS
+
+
+def share_directory():
+    """Return the installed share folder of the package (ament index)."""
+    folder = share.installed_share()
+    if folder is None:
+        raise GestureError(f'{PACKAGE} is not installed (no ament index entry): colcon build it')
+    return str(folder)
+
+
+class Launch:
+    """The argument values of one launch and the graph config: makes its nodes."""
+
+    def __init__(self, configurations, graph_config, share=None):
+        """Hold the launch configurations (argument -> text) and the graph config's name."""
+        self.configurations = dict(configurations)
+        self.graph_config = graph_config
+        self.share = share_directory() if share is None else share
+        self.sim_time = self.flag('use_sim_time')
+
+    def arg(self, name):
+        """Return the text of launch argument ``name``."""
+        if name not in self.configurations:
+            raise GestureError(f'launch argument {name} is not declared')
+        return self.configurations[name]
+
+    def flag(self, name):
+        """Return launch argument ``name`` as a boolean."""
+        return truth(name, self.arg(name))
+
+    def number(self, name, kind=float):
+        """Return launch argument ``name`` as a ``kind`` (int or float); GestureError if not."""
+        text = self.arg(name)
+        try:
+            return kind(text)
+        except ValueError:
+            raise GestureError(f'launch argument {name}:={text!r} is not '
+                               f'{"an integer" if kind is int else "a number"}') from None
+
+    def config(self, name):
+        """Return the path of config/``name`` in the share folder."""
+        return os.path.join(self.share, 'config', name)
+
+    def params(self, node, **overrides):
+        """Return ``node``'s parameters: params file, graph config, use_sim_time, overrides."""
+        return [self.config(f'{node}.yaml'), self.config(self.graph_config),
+                {'use_sim_time': self.sim_time, **overrides}]
+
+    def node(self, name, **overrides):
+        """Return a launch_ros Node of this package by its ROS node name, output to the screen."""
+        from launch_ros.actions import Node
+        if name not in NODE_TYPES:
+            raise GestureError(f'no node {name!r} in {PACKAGE} (nodes: {", ".join(NODE_TYPES)})')
+        return Node(package=PACKAGE, executable=NODE_TYPES[name].executable, name=name,
+                    output='screen', parameters=self.params(name, **overrides))
+
+    def urdf(self, robot):
+        """Return (path, text) of the bundled urdf/``robot``.urdf; GestureError if missing."""
+        folder = os.path.join(self.share, 'urdf')
+        path = os.path.join(folder, f'{robot}.urdf')
+        if not os.path.isfile(path):
+            bundled = sorted(n[:-5] for n in os.listdir(folder) if n.endswith('.urdf')) \
+                if os.path.isdir(folder) else []
+            raise GestureError(f'launch argument robot:={robot!r}: no {path} (bundled robots: '
+                               f'{", ".join(bundled) or "none"})')
+        with open(path) as f:
+            return path, f.read()
+
+    def robot_display(self, robot):
+        """Return robot_state_publisher for ``robot`` and the static transform of gesture_body."""
+        from launch_ros.actions import Node
+        from gesture_node.robot.urdf_model import RobotModel
+        path, urdf = self.urdf(robot)
+        root = RobotModel.from_string(urdf, path).root
+        return [
+            Node(package='robot_state_publisher', executable='robot_state_publisher',
+                 name='robot_state_publisher', output='screen',
+                 parameters=[{'robot_description': urdf, 'use_sim_time': self.sim_time}]),
+            Node(package='tf2_ros', executable='static_transform_publisher',
+                 name='gesture_body_frame', output='screen',
+                 arguments=['--y', GESTURE_BODY_OFFSET_Y, '--frame-id', root,
+                            '--child-frame-id', 'gesture_body'],
+                 parameters=[{'use_sim_time': self.sim_time}]),
+        ]
+
+
+def launch_description(arguments, graph_config, nodes):
+    """
+    Return the LaunchDescription: ``arguments`` declared, then ``nodes(Launch)`` at launch.
+
+    ``arguments``: (name, default text, description) triples; ``use_sim_time`` must be one.
+    """
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    names = [name for name, _, _ in arguments]
+    if 'use_sim_time' not in names:
+        raise GestureError('a gesture_node launch file must declare use_sim_time')
+
+    def make_nodes(context):
+        return nodes(Launch(context.launch_configurations, graph_config))
+    return LaunchDescription([
+        *(DeclareLaunchArgument(name, default_value=default, description=text)
+          for name, default, text in arguments),
+        OpaqueFunction(function=make_nodes),
+    ])

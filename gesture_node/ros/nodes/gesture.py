@@ -1,0 +1,250 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``gesture`` node: audio/mfcc -> gesture/body, gesture/hands, gesture/face, gesture/markers.
+
+A thin shell around gesture_node.stream.gesture_stream.GestureStream. The audio/mfcc callback only
+decodes and queues the block; inference runs in its own MutuallyExclusiveCallbackGroup (woken
+by a guard condition), so in a multi-threaded executor (``gesture run``'s one-process graph) a
+slow network run never makes the best-effort subscription drop messages. ``main`` spins a
+SingleThreadedExecutor: a network run takes a few ms, the subscription's depth of MFCC_DEPTH
+blocks covers seconds of it, and rclpy's MultiThreadedExecutor cost a fifth more CPU (its wait
+loop and thread hand-offs; node_bench: 16.5 % -> 13 % of a core). Every frame is published
+with the audio time it belongs to (the block's first-row stamp + k/15 s), never now().
+gesture/markers shows each frame in RViz when the node clock reaches its stamp (scheduled
+frames are computed ahead of time). Diagnostics (1 Hz): frame rate, latency (publish time -
+stamp, p50/p95), compute per network run, mode, model, gaps, rejected blocks and late frames.
+"""
+
+from collections import deque
+import copy
+import threading
+
+from geometry_msgs.msg import PoseArray
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from gesture_node.errors import GestureError
+from gesture_node.model import runtime
+from gesture_node.ros import messages
+from gesture_node.ros.diagnostics import DiagnosticsPublisher, OK, WARN
+from gesture_node.ros.markers import skeleton_markers
+from gesture_node.ros.shell import declare, Param, run_node
+from gesture_node.stream import gesture_stream
+
+RELIABLE_DEPTH = 10
+MFCC_DEPTH = 50          # sensor-data QoS, deeper: a burst of scheduled blocks is not dropped
+TICK_S = 1.0 / 30.0      # timeouts and markers
+REPORT_S = 1.0
+RECENT_S = 5.0           # rejected blocks / late frames this recent make the status WARN
+DISPLAY_FRAMES = 15 * 120
+
+
+def _choice(name, choices):
+    def check(value):
+        if value not in choices:
+            return f'{name} must be one of {", ".join(choices)}, got {value!r}'
+        return None
+    return check
+
+
+PARAMS = (
+    Param('model', '', "generator .onnx (its .json card beside it); '' = the bundled "
+          'models/default.onnx', read_only=True),
+    Param('mode', 'live', "'live' (microphone: bounded latency, lookahead_ms) or 'scheduled' "
+          '(audio known ahead: lookahead = the receptive field, frames equal offline)',
+          read_only=True, check=_choice('mode', gesture_stream.MODES)),
+    Param('lookahead_ms', 300.0, 'live mode: future audio a frame waits for (scheduled mode '
+          'uses the receptive field); applies from the next utterance',
+          floating=(0.0, gesture_stream.MAX_LOOKAHEAD_MS)),
+    Param('smoothing', 'auto', "'auto' (causal for live, centered for scheduled), 'centered' "
+          "(the offline Gaussian, +5 frames delay), 'causal' or 'none'",
+          check=_choice('smoothing', gesture_stream.SMOOTHING_CHOICES)),
+    Param('threads', 1, 'onnxruntime intra-op threads', read_only=True, integer=(1, 64)),
+    Param('rest_ease_s', 0.5, 'ease to the rest pose over this long when an utterance ends',
+          floating=(0.0, 10.0)),
+    Param('stream_timeout_s', 0.3, 'no audio/mfcc for this long ends the utterance (input '
+          'sent ahead: once its next frame is 0.5 s from due, at most 2 s)',
+          floating=(0.01, 60.0)),
+    Param('frame_id', messages.BODY_FRAME, 'header.frame_id of the gesture messages',
+          read_only=True),
+)
+
+
+def load_model(path, threads):
+    """Load the generator at ``path`` ('' = the bundled default); GestureError if missing."""
+    if not path:
+        try:
+            path = runtime.default_model_path()
+        except GestureError:
+            raise GestureError("no bundled models/default.onnx: set the 'model' parameter to "
+                               'a generator .onnx (gesture train / gesture export make one)'
+                               ) from None
+    return runtime.GestureModel.load(path, threads=threads)
+
+
+class GestureNode(Node):
+    """Streaming co-speech gesture generator."""
+
+    def __init__(self, **kwargs):
+        """Load the model (GestureError if it is missing or broken) and wire the topics."""
+        super().__init__('gesture', **kwargs)
+        values = declare(self, PARAMS, self._apply)
+        self.model = load_model(values['model'], values['threads'])
+        self.stream = gesture_stream.GestureStream(
+            self.model, values['mode'], values['lookahead_ms'], values['smoothing'],
+            values['rest_ease_s'], values['stream_timeout_s'])
+        self.frame_id = values['frame_id']
+        self._inbox = deque()
+        self._inbox_lock = threading.Lock()
+        self._display = deque(maxlen=DISPLAY_FRAMES)   # (stamp, body, head, hands) to show
+        self._recent_problems = deque()                # (clock time, new rejected + late)
+        self._problems_seen = 0
+        self._last_report = None
+        self.inference_group = MutuallyExclusiveCallbackGroup()
+        self.body_publisher = self.create_publisher(PoseArray, 'gesture/body', RELIABLE_DEPTH)
+        self.hands_publisher = self.create_publisher(PoseArray, 'gesture/hands', RELIABLE_DEPTH)
+        self.face_publisher = self.create_publisher(JointState, 'gesture/face', RELIABLE_DEPTH)
+        self.markers_publisher = self.create_publisher(MarkerArray, 'gesture/markers',
+                                                       RELIABLE_DEPTH)
+        mfcc_qos = copy.copy(qos_profile_sensor_data)
+        mfcc_qos.depth = MFCC_DEPTH
+        self.create_subscription(Image, 'audio/mfcc', self._on_mfcc, mfcc_qos)
+        self._wake = self.create_guard_condition(self._process,
+                                                 callback_group=self.inference_group)
+        self.diagnostics = DiagnosticsPublisher(self, 'generator', hardware_id='onnxruntime-cpu')
+        self.timer = self.create_timer(TICK_S, self._tick, callback_group=self.inference_group)
+        s = self.stream
+        self.get_logger().info(
+            f'model {self.model.name} ({self.model.path}), {s.mode} mode: lookahead '
+            f'{s.lookahead_frames} frames, {s.smoothing_mode} smoothing, '
+            f'{"exact" if s.exact else "approximate"}, algorithmic latency '
+            f'{s.algorithmic_latency_s * 1e3:.0f} ms')
+
+    def _now(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _apply(self, name, value):
+        if name in ('lookahead_ms', 'smoothing', 'rest_ease_s', 'stream_timeout_s'):
+            self.stream.configure(**{name: value})
+
+    # -- audio/mfcc in ------------------------------------------------------------------------
+
+    def _on_mfcc(self, msg):
+        """Decode and queue one block (cheap: inference runs in the inference group)."""
+        now = self._now()
+        try:
+            rows, stamp = messages.image_to_mfcc(msg, expected_width=self.model.input_dim)
+            item = (rows, stamp, now, None)
+        except GestureError as e:
+            item = (None, None, now, str(e))
+        with self._inbox_lock:
+            self._inbox.append(item)
+        self._wake.trigger()
+
+    def _process(self):
+        """Run the network on every queued block and publish the frames."""
+        while True:
+            with self._inbox_lock:
+                if not self._inbox:
+                    break
+                rows, stamp, received, error = self._inbox.popleft()
+            utterances = self.stream.utterances
+            try:
+                if error is not None:
+                    self.stream.reject(error)
+                    raise GestureError(error)
+                parts = self.stream.push(rows, stamp, received)
+            except GestureError as e:
+                self.get_logger().warning(f'dropped an audio/mfcc message: {e}',
+                                          throttle_duration_sec=5.0)
+                continue
+            if self.stream.utterances != utterances and self.stream.last_event:
+                self.get_logger().info(self.stream.last_event)
+            self._publish(parts)
+
+    # -- frames out -----------------------------------------------------------------------------
+
+    def _publish(self, parts):
+        for part in parts:
+            for i, stamp in enumerate(part.stamps):
+                body, head, hands, face = part.frame(i)
+                self.body_publisher.publish(
+                    messages.body_to_pose_array(body, head, stamp, self.frame_id))
+                self.hands_publisher.publish(
+                    messages.hands_to_pose_array(hands, stamp, self.frame_id))
+                self.face_publisher.publish(messages.face_to_joint_state(face, stamp))
+                self._display.append((float(stamp), body, head, hands))
+            self.stream.published(part, self._now())
+
+    def _tick(self):
+        now = self._now()
+        self._process()
+        if self.stream.streaming_now:
+            before = self.stream.timeouts
+            self._publish(self.stream.poll(now))
+            if self.stream.timeouts != before:
+                self.get_logger().info(self.stream.last_event)
+        self._show(now)
+        if self._last_report is None or not 0.0 <= now - self._last_report < REPORT_S:
+            self._last_report = now
+            self._report(now)
+
+    def _show(self, now):
+        """Publish the markers of the newest frame whose stamp the clock has reached."""
+        latest = None
+        while self._display and self._display[0][0] <= now:
+            latest = self._display.popleft()
+        if latest is not None:
+            stamp, body, head, hands = latest
+            self.markers_publisher.publish(
+                skeleton_markers(body, head, hands, stamp, self.frame_id))
+
+    def _report(self, now):
+        stats = self.stream.stats(now)
+        problems = stats['rejected_blocks'] + stats['late_frames']
+        if problems > self._problems_seen:
+            self._recent_problems.append((now, problems - self._problems_seen))
+        self._problems_seen = problems
+        while self._recent_problems and now - self._recent_problems[0][0] > RECENT_S:
+            self._recent_problems.popleft()
+        recent = sum(count for _, count in self._recent_problems)
+        stats['model'] = self.model.name
+        level = OK
+        if stats['state'] == 'streaming':
+            text = f'streaming ({stats["mode"]}, {stats["frame_rate_hz"]:g} frames/s)'
+        elif stats['utterances'] == 0:
+            text = 'idle: waiting for audio/mfcc'
+        else:
+            text = f'idle: no audio/mfcc for {stats["seconds_since_input"]:.1f} s'
+            if self.stream.mode == 'live':
+                level = WARN   # a microphone publishes all the time: its topic went silent
+        if recent:
+            level = WARN
+            text += f'; {recent} rejected blocks / late frames in the last {RECENT_S:g} s'
+        self.diagnostics.update(level, text, **stats)
+
+
+def main(args=None):
+    """Run the gesture node (exit status 1 with one line when the model is missing)."""
+    return run_node(GestureNode, 'gesture_generator', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
