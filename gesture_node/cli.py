@@ -45,7 +45,7 @@ COMMANDS = {
     'export': ('gesture_node.train.trainer', 'export a training run to NAME.onnx + NAME.json',
                'add_export_arguments', 'export_main'),
     'evaluate': ('gesture_node.evaluate.evaluation', 'metrics table of a model on held-out clips'),
-    'bench': ('gesture_node.bench.inference', 'speed and memory benchmarks (JSON)'),
+    'bench': ('gesture_node.bench.cli', 'speed and memory benchmarks (JSON)'),
     'dataset': {
         'info': ('gesture_node.data.dataset', 'minutes, clips, subjects and coverage of a folder'),
     },

@@ -30,13 +30,14 @@ import pytest
 import sounddevice
 
 from audio_helpers import speech_wav
-from gesture_node.audio import capture
+from gesture_node.audio import dsp
 from gesture_node.audio import features
 from gesture_node.audio.bags import write_audio_bag
-from gesture_node.audio.capture import (AudioOutput, LiveCapture, load_source, RunningLoudness,
-                                        ScheduledFeed, StartGate, StreamingResampler,
-                                        VoiceActivityDetector)
+from gesture_node.audio.capture import LiveCapture
+from gesture_node.audio.dsp import RunningLoudness, StreamingResampler, VoiceActivityDetector
 from gesture_node.audio.io import load_audio, resample
+from gesture_node.audio.playback import AudioOutput
+from gesture_node.audio.schedule import load_source, ScheduledFeed, StartGate
 from gesture_node.audio.tts import speak
 from gesture_node.errors import GestureError
 
@@ -188,7 +189,7 @@ def test_agc_reaches_target_and_ignores_pauses():
     x = tone(6.0, -38)
     out = [agc.process(x[i:i + block], vad.push(x[i:i + block]))
            for i in range(0, x.size, block)]
-    level = capture.rms_dbfs(np.concatenate(out)[-16000:])
+    level = dsp.rms_dbfs(np.concatenate(out)[-16000:])
     assert level == pytest.approx(-20.0, abs=0.5)
     gain = agc.gain
     silence = np.full(16000, 1e-4, np.float32)
@@ -502,7 +503,7 @@ def test_tts_speech_at_16k():
     text = 'Good morning, I will show you the way.'
     x = speak(text)
     assert x.dtype == np.float32 and 1.0 < x.size / 16000 < 4.0
-    assert capture.rms_dbfs(x) > -40
+    assert dsp.rms_dbfs(x) > -40
     assert speak(text, rate_wpm=320).size < 0.7 * x.size
     source = load_source(say=text)
     assert source.kind == 'tts' and source.audio.size == x.size

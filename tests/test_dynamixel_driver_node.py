@@ -38,9 +38,9 @@ from gesture_node.drivers.dynamixel import RAD_PER_TICK
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
 from gesture_node.drivers.servo_drivers import CommandFollower, CycleThread, DynamixelDriver, ERROR
-from gesture_node.drivers.servo_drivers import joint_limits
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map
+from gesture_node.robot.safety import JointLimits
 from gesture_node.ros import messages
 from gesture_node.ros.nodes.dynamixel_driver import DynamixelDriverNode, PARAMS
 from gesture_node.share import package_roots
@@ -115,7 +115,7 @@ def driver_node(context, emulator, joint_map_path, **params):
 def test_follower_holds_then_eases_to_rest():
     """Commands are held while they come; after the timeout the goals ease back to rest."""
     joint_map = load_joint_map('social_robot')
-    follower = CommandFollower(joint_limits(list(joint_map.joints.values())), 60.0, 0.3)
+    follower = CommandFollower(JointLimits.from_specs(joint_map.joints.values()), 60.0, 0.3)
     follower.command({'head_pan': 0.5, 'camera': 1.0}, t=0.0)
     goals = [follower.tick(k / 60.0)['head_pan'] for k in range(1, 18)]
     assert goals[-1] == pytest.approx(0.5, abs=0.02)

@@ -27,7 +27,7 @@ import time
 import numpy as np
 import pytest
 
-from gesture_node.bench import inference
+from gesture_node.bench import cli as bench_cli
 from gesture_node.bench import robot_graph as rgb
 from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
@@ -136,10 +136,10 @@ def test_targets_follow_the_joint_maps():
     assert targets['maestro_run_bus_jitter_ms_p99'] == ('<=', 5.0)
     assert targets['maestro_nodes_bus_jitter_ms_p99'] == ('<=', 2.0)
     assert targets['dxl_nodes_servo_killed_goal_writes_per_servo_hz_min'] == ('>=', 57.0)
-    merged = inference.all_targets()
+    merged = bench_cli.all_targets()
     assert set(targets) <= set(merged)
     assert not [key for key in merged if key.startswith('dxl_loop')]
-    verdicts = inference.verdicts({'dxl_run_bus_rate_hz': 57.0, 'maestro_run_bus_rate_hz': 47.4,
+    verdicts = bench_cli.verdicts({'dxl_run_bus_rate_hz': 57.0, 'maestro_run_bus_rate_hz': 47.4,
                                    'dxl_nodes_bus_jitter_ms_p99': 2.5})
     assert verdicts['dxl_run_bus_rate_hz'] is True and verdicts['maestro_run_bus_rate_hz'] is False
     assert verdicts['dxl_nodes_bus_jitter_ms_p99'] is False

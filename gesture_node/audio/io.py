@@ -38,6 +38,7 @@ DEFAULT_RATE = 16000
 LOUDNESS_BLOCK_S = 0.05     # 50 ms blocks for the active-speech RMS
 ACTIVE_BLOCK_DBFS = -50.0   # a block louder than this counts as active
 MAX_GAIN_DB = 40.0          # never amplify by more than this (noise floor of quiet recordings)
+TARGET_DBFS = -20.0         # the loudness every input is brought to, offline and live (AGC)
 
 
 def load_audio(path, target_rate=DEFAULT_RATE, normalize=True):
@@ -151,7 +152,7 @@ def resample(x, rate_in, rate_out):
     return resample_poly(x, rate_out // g, rate_in // g).astype(np.float32)
 
 
-def normalize_loudness(x, rate, target_dbfs=-20.0, peak_limit=1.0):
+def normalize_loudness(x, rate, target_dbfs=TARGET_DBFS, peak_limit=1.0):
     """
     Scale ``x`` so that its active-speech RMS is ``target_dbfs``; return float32.
 

@@ -12,21 +12,16 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-
 """
-``gesture bench``: speed and memory of the inference path on one core, as JSON.
+``gesture bench``, inference path: MFCC, generator and streaming speed, peak RSS, on one core.
 
-Everything runs pinned to one CPU core with one thread per library. The generator figures use a
-model of the bundled model's configuration (random weights: speed does not depend on them), run
-by onnxruntime and by torch eager in the same process, so the two are compared side by side.
-Peak RSS is measured in a fresh subprocess that runs only the inference path (onnxruntime, no
-torch), as a robot would. Before pinning, the ROS 2 graph benchmarks run in processes of their
-own: graph_bench (live and scheduled graphs in one ``gesture run`` process each), node_bench
-(microphone and gesture_generator each in its own process, CPU per node) and robot_bench.
+The generator figures use a model of the bundled model's configuration (random weights: speed
+does not depend on them), run by onnxruntime and by torch eager in the same process, so the two
+are compared side by side. Peak RSS is measured in a fresh subprocess that runs only the
+inference path (onnxruntime, no torch), as a robot would.
 """
 
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -36,6 +31,9 @@ import numpy as np
 
 from gesture_node import frames
 from gesture_node.audio import features
+from gesture_node.bench.measure import best_of
+from gesture_node.bench.measure import pin_to_one_core
+from gesture_node.bench.measure import speech_like_signal
 from gesture_node.errors import GestureError
 from gesture_node.model import runtime
 from gesture_node.stream import streamer
@@ -46,41 +44,7 @@ TARGETS = {
     'onnxruntime_over_torch': ('>=', 2.0),
     'stream_hop_ms_p99': ('<=', 10.0),
     'peak_rss_mb': ('<=', 300.0),
-    'safety_limit_violations': ('<=', 0),
-    'torque_off_ms_after_sigterm': ('<=', 100.0),
 }
-
-
-def pin_to_one_core():
-    """Restrict this process to a single CPU core and one thread per library; return the core."""
-    core = sorted(os.sched_getaffinity(0))[-1]
-    os.sched_setaffinity(0, {core})
-    try:
-        from threadpoolctl import threadpool_limits
-        threadpool_limits(1)
-    except ImportError:  # numpy's BLAS then may start threads, all on the one core
-        pass
-    return core
-
-
-def best_of(fn, repeats=5):
-    """Run ``fn`` ``repeats`` times; return the fastest wall time in seconds."""
-    best = float('inf')
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def speech_like_signal(seconds, rate=features.SAMPLE_RATE, seed=0):
-    """Return a deterministic test signal with syllable-rate amplitude modulation and pauses."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(seconds * rate)) / rate
-    carrier = np.sin(2 * np.pi * 140 * t) + 0.5 * np.sin(2 * np.pi * 280 * t)
-    carrier += 0.3 * rng.standard_normal(t.size)
-    envelope = np.clip(np.sin(2 * np.pi * 4 * t), 0, None) * (np.sin(2 * np.pi * 0.2 * t) > -0.5)
-    return (0.1 * carrier * envelope).astype(np.float32)
 
 
 def matmul_gflops(n=512, repeats=20):
@@ -143,25 +107,19 @@ def bench_streaming(model, mfcc):
     }
 
 
-def peak_rss_kb():
-    """Return this process's peak RSS in kB (VmHWM, which exec resets, unlike ru_maxrss)."""
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith('VmHWM:'):
-                return int(line.split()[1])
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-
-
 def inference_peak_rss_mb(model_path, seconds):
     """Peak RSS (MB) of a fresh process running only the inference path on ``seconds`` of audio."""
     code = (
         'import sys\n'
-        'from gesture_node import bench, features, runtime, streaming\n'
+        'from gesture_node.audio import features\n'
+        'from gesture_node.bench import measure\n'
+        'from gesture_node.model import runtime\n'
+        'from gesture_node.stream import streamer\n'
         'm = runtime.GestureModel.load(sys.argv[1], threads=1)\n'
-        'x = features.mfcc(bench.speech_like_signal(float(sys.argv[2])))\n'
+        'x = features.mfcc(measure.speech_like_signal(float(sys.argv[2])))\n'
         'm.generate(x)\n'
-        'streaming.stream_features(m, x[:600], block_frames=1)\n'
-        'print(bench.peak_rss_kb())\n')
+        'streamer.stream_features(m, x[:600], block_frames=1)\n'
+        'print(measure.peak_rss_kb())\n')
     out = subprocess.run([sys.executable, '-c', code, model_path, str(seconds)],
                          capture_output=True, text=True, check=False)
     if out.returncode != 0:
@@ -169,48 +127,8 @@ def inference_peak_rss_mb(model_path, seconds):
     return int(out.stdout.strip().splitlines()[-1]) / 1024.0
 
 
-def all_targets():
-    """Return the targets of this module and of the ROS graph, node and robot graph benchmarks."""
-    from gesture_node.bench import ros_graph
-    from gesture_node.bench import node_processes
-    from gesture_node.bench import robot_graph
-    return {**TARGETS, **ros_graph.TARGETS, **node_processes.TARGETS,
-            **robot_graph.TARGETS}
-
-
-def node_bench_keys(full, model_path):
-    """Return the ``node_*`` keys of node_bench, or ``node_reason`` if the nodes cannot run."""
-    from gesture_node.bench import node_processes
-    try:
-        return {**node_processes.run_node_bench(quick=not full, model=model_path),
-                'node_reason': None}
-    except GestureError as e:
-        return {'node_reason': str(e)}
-
-
-def verdicts(result):
-    """Compare the measured figures with the targets."""
-    out = {}
-    for key, (op, bound) in all_targets().items():
-        value = result.get(key)
-        if value is None:
-            out[key] = None
-        else:
-            out[key] = bool(value >= bound) if op == '>=' else bool(value <= bound)
-    return out
-
-
-def run(model_path=None, seconds=60.0, full=False):
-    """Run every benchmark; return the result dict (``full``: the 10-minute robot fuzz)."""
-    from gesture_node.bench import ros_graph
-    from gesture_node.bench import robot_safety
-    from gesture_node.bench import robot_graph
-    # All four start processes of their own: before pinning (which they would inherit) and
-    # before torch is imported; the ROS graphs first, on a quiet machine.
-    others = ros_graph.run_graph_bench(quick=not full, model=model_path)
-    others.update(node_bench_keys(full, model_path))
-    others.update(robot_graph.run_robot_graph_bench(quick=not full, model=model_path))
-    others.update(robot_safety.run_robot_bench(quick=not full))
+def run_inference_bench(model_path=None, seconds=60.0):
+    """Pin this process to one core and measure the inference path; return its figures."""
     try:
         from gesture_node.model import export as export_mod
         from gesture_node.model import unet as model_mod
@@ -245,33 +163,6 @@ def run(model_path=None, seconds=60.0, full=False):
             'matmul_gflops_single_core']
         result.update(bench_streaming(model, mfcc))
         result['peak_rss_mb'] = inference_peak_rss_mb(bench_model, seconds)
-    result.update(others)
     result['benchmarked_model'] = model_path or 'random weights, default configuration'
     result['frames_per_second_of_audio'] = frames.FPS
-    result['targets'] = {k: f'{op} {bound:g}' for k, (op, bound) in all_targets().items()}
-    result['meets_target'] = verdicts(result)
-    result['bench_peak_rss_mb_with_torch'] = peak_rss_kb() / 1024.0
     return result
-
-
-def add_arguments(parser):
-    """Add the ``gesture bench`` options to ``parser``."""
-    parser.add_argument('--json', help='write the results to this JSON file')
-    parser.add_argument('--model', help='model .onnx whose configuration to benchmark (default: '
-                                        'the bundled model, else the default configuration)')
-    parser.add_argument('--seconds', type=float, default=60.0,
-                        help='seconds of audio per measurement (default 60)')
-    parser.add_argument('--full', action='store_true',
-                        help='full length: 10 minutes each of fuzzed robot input, of ROS graph '
-                             'streaming (one process) and of the live nodes in their own '
-                             'processes, 2 minutes per robot graph (default: about 3 minutes '
-                             'in all)')
-
-
-def main(args):
-    """Run ``gesture bench`` with parsed ``args``."""
-    if args.seconds <= 0:
-        raise GestureError('--seconds must be > 0')
-    result = run(args.model, args.seconds, args.full)
-    from gesture_node.bench import ros_graph
-    ros_graph.emit_json(result, args.json)

@@ -19,7 +19,7 @@ The live graph as ``ros2 run`` starts it: each node in its own process, CPU per 
 executables ``ros2 run gesture_node NAME`` runs), with config/microphone.yaml and
 config/gesture.yaml as params files, on a free ROS domain. The microphone captures the monitor
 of a private PulseAudio null sink into which speech is played in a loop
-(ros_graph.PrivatePulseAudio); a probe in this process (ros_graph.Probe) notes when each
+(ros_graph.PrivatePulseAudio); a probe in this process (ros.probes.Probe) notes when each
 gesture frame arrives. So unlike graph_bench, which runs the nodes in one ``gesture run``
 process, this measures what each node costs by itself, started the way users start it: the
 BLAS thread rule (gesture_node.blas_threads) included.
@@ -41,8 +41,10 @@ import time
 
 from gesture_node import share
 from gesture_node.bench import ros_graph
+from gesture_node.bench.measure import percentile
 from gesture_node.errors import GestureError
 from gesture_node.ros import environment
+from gesture_node.ros import probes
 
 PACKAGE = 'gesture_node'
 NODES = ('microphone', 'gesture_generator')
@@ -97,12 +99,12 @@ def node_command(name, **parameters):
 
 
 def _latency_keys(arrivals, start, end):
-    times, stamps = arrivals[ros_graph.TOPICS[0]]
+    times, stamps = arrivals[probes.TOPICS[0]]
     keep = (times >= start) & (times <= end)
     latency = (times[keep] - stamps[keep]) * 1e3
     keys = {}
     for q in (50, 95, 99):
-        keys[f'node_latency_ms_p{q}'] = ros_graph._round(ros_graph._percentile(latency, q))
+        keys[f'node_latency_ms_p{q}'] = ros_graph._round(percentile(latency, q))
     keys['node_latency_ms_max'] = ros_graph._round(
         float(latency.max()) if latency.size else None)
     return keys
@@ -133,7 +135,7 @@ def run_node_bench(quick=True, model=None, speech=None, seconds=None, env_overri
         commands = {'microphone': node_command('microphone', device='pulse'),
                     'gesture_generator': node_command('gesture_generator', mode='live',
                                                       model=model_path)}
-        probe = ros_graph.Probe(domain_id)
+        probe = probes.Probe(domain_id)
         try:
             with ros_graph.PrivatePulseAudio() as pulse:
                 pulse.play(long)
@@ -143,7 +145,7 @@ def run_node_bench(quick=True, model=None, speech=None, seconds=None, env_overri
     cpu, arrivals, diagnostics, start, end = measured
     _, gen = diagnostics.get('gesture: generator', ('', {}))
     expected, received = ros_graph.frame_accounting(
-        {t: arrivals[t][1] for t in ros_graph.TOPICS})
+        {t: arrivals[t][1] for t in probes.TOPICS})
     result = {'node_bench_model': model_text, 'node_seconds': round(end - start, 1),
               'node_lookahead_ms': ros_graph._number(gen, 'algorithmic_latency_ms'),
               'node_frames_expected': int(expected),

@@ -79,10 +79,13 @@ import numpy as np
 from gesture_node import share
 from gesture_node.bench import node_processes
 from gesture_node.bench import ros_graph
+from gesture_node.bench.measure import emit_json
+from gesture_node.bench.measure import percentile
 from gesture_node.drivers import dynamixel
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map
 from gesture_node.ros import environment
+from gesture_node.ros import probes
 
 SECONDS = {True: 10.0, False: 120.0}     # measured per graph: quick, full
 WARMUP_S = 3.0                           # after the first joint_states
@@ -209,10 +212,6 @@ def longest_gap_ms(times, start, end):
     return float(np.max(np.diff(np.concatenate([[start], inside, [end]])))) * 1e3
 
 
-def _percentile(values, q):
-    return float(np.percentile(values, q)) if len(values) else None
-
-
 def _round(value, digits=3):
     return None if value is None or not math.isfinite(value) else round(float(value), digits)
 
@@ -248,16 +247,16 @@ def graph_keys(probe_record, writes, servos, rate, window, killed=None, kill_at=
         'command_rate_hz': _round(rate_hz(received[keep])),
         'joint_states_rate_hz': _round(rate_hz(in_states)),
         'bus_rate_hz': _round(rate_hz(in_window)),
-        'bus_jitter_ms_p99': _round(_percentile(jitter, 99)),
-        'bus_period_ms_p50': _round(_percentile(periods, 50)),
+        'bus_jitter_ms_p99': _round(percentile(jitter, 99)),
+        'bus_period_ms_p50': _round(percentile(periods, 50)),
         'bus_period_ms_max': _round(float(periods.max()) if periods.size else None),
         'goal_writes_per_servo_hz': _round(float(np.median(list(servo_rates.values())))),
         'goal_writes_per_servo_hz_min': _round(min(servo_rates.values())),
         'servos_expected': len(expected),
         'servos_written': int(np.unique(ids[(times >= start) & (times <= end)
                                             & np.isin(ids, expected)]).size),
-        'command_to_write_ms_p50': _round(_percentile(delays, 50)),
-        'command_to_write_ms_p95': _round(_percentile(delays, 95)),
+        'command_to_write_ms_p50': _round(percentile(delays, 50)),
+        'command_to_write_ms_p95': _round(percentile(delays, 95)),
         'motion_range_rad': _round(float(np.max(np.ptp(moved, axis=0)))
                                    if moved.size else None),
     }
@@ -402,58 +401,6 @@ class EmulatorChild:
                 stream.close()
 
 
-# -- the probe --------------------------------------------------------------------------------
-
-class CommandProbe(ros_graph.SpinningProbe):
-    """A node in this process noting every joint_commands and joint_states message's arrival."""
-
-    def __init__(self, domain_id):
-        """Start the probe on ``domain_id``."""
-        super().__init__(domain_id, 'robot_graph_bench_probe', 'robot graph bench')
-
-    def subscribe(self):
-        """joint_commands and joint_states, reliable."""
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import JointState
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.commands, self.states = [], []
-        self.node.create_subscription(JointState, 'joint_commands', self._on_command, qos)
-        self.node.create_subscription(JointState, 'joint_states', self._on_state, qos)
-
-    def _on_command(self, msg):
-        now = time.time()
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self._lock:
-            self.commands.append((now, stamp, msg.position))
-
-    def _on_state(self, msg):
-        now = time.time()
-        with self._lock:
-            self.states.append(now)
-
-    def seen(self):
-        """Return (joint_commands, joint_states) messages received so far."""
-        with self._lock:
-            return len(self.commands), len(self.states)
-
-    def moving(self):
-        """Whether the latest joint_commands differ from the first (the robot was moved)."""
-        with self._lock:
-            return len(self.commands) > 1 and \
-                list(self.commands[-1][2]) != list(self.commands[0][2])
-
-    def record(self):
-        """Return (receipts, stamps, positions (n x joints), joint_states receipts) arrays."""
-        with self._lock:
-            commands, states = list(self.commands), list(self.states)
-        width = max((len(p) for _, _, p in commands), default=0)
-        positions = np.array([list(p) for _, _, p in commands if len(p) == width], np.float64)
-        full = [c for c in commands if len(c[2]) == width]
-        received = np.array([c[0] for c in full], np.float64)
-        stamps = np.array([c[1] for c in full], np.float64)
-        return received, stamps, positions.reshape(len(full), width), np.array(states)
-
-
 # -- one graph --------------------------------------------------------------------------------
 
 def _gesture_command():
@@ -522,7 +469,7 @@ def measure_graph(name, seconds, speech, model, folder):
     probe = procs = None
     logs = {}
     try:
-        probe = CommandProbe(domain_id)
+        probe = probes.CommandProbe(domain_id)
         if style == 'run':
             limit = START_TIMEOUT_S + WARMUP_S + KILL_SETTLE_S + seconds + STOP_TIMEOUT_S
             commands = {'gesture_run': run_command(robot, emulator.port, speech, model, limit)}
@@ -661,7 +608,7 @@ def main(argv=None):
     except GestureError as e:
         print(f'robot graph bench: error: {e}', file=sys.stderr)
         return 1
-    ros_graph.emit_json(result, args.json)
+    emit_json(result, args.json)
     return 0
 
 

@@ -46,16 +46,21 @@ from gesture_node import share
 from gesture_node import skeleton
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
-from gesture_node.drivers.servo_drivers import CommandFollower, joint_limits
+from gesture_node.drivers.servo_drivers import CommandFollower
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map
 from gesture_node.robot.retarget_stream import RetargetStream
+from gesture_node.robot.safety import JointLimits
 from gesture_node.ros import environment
 
 FUZZ_SECONDS = {True: 60.0, False: 600.0}
 ROBOT = 'social_robot'
 TORQUE_OFF_RUNS = 3
 TOLERANCE = 1e-9                               # relative, for float rounding of the checks
+TARGETS = {
+    'safety_limit_violations': ('<=', 0),
+    'torque_off_ms_after_sigterm': ('<=', 100.0),
+}
 
 
 def run_robot_bench(quick=True):
@@ -240,7 +245,7 @@ def bench_safety(seconds, seed=0, robot=ROBOT):
     joint_map = load_joint_map(robot)
     stream = RetargetStream(joint_map, delay_s=0.1, watchdog_s=0.5, wait_s=0.1)
     specs = [s for s in joint_map.joints.values() if s.dynamixel is not None]
-    follower = CommandFollower(joint_limits(specs), joint_map.rate_hz, timeout_s=0.5)
+    follower = CommandFollower(JointLimits.from_specs(specs), joint_map.rate_hz, timeout_s=0.5)
     checks = (LimitChecker(stream.limits), LimitChecker(follower.limits))
     with np.errstate(all='ignore'):    # NaN/inf/1e30 input is the point here
         _fuzz(np.random.default_rng(seed), seconds, stream, follower, *checks)

@@ -52,7 +52,6 @@ measured per graph (about 45 s in all); full: 5 minutes per graph (10 minutes of
 Call it before pinning the process to one core: the graphs' processes inherit the affinity.
 """
 
-import json
 import os
 import pathlib
 import shutil
@@ -60,15 +59,17 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 import numpy as np
 
 from gesture_node import frames
 from gesture_node.audio import features
+from gesture_node.bench.measure import percentile
+from gesture_node.bench.measure import speech_like_signal
 from gesture_node.errors import GestureError
 from gesture_node.ros import environment
+from gesture_node.ros import probes
 
 GRAPH_CONFIG = 'bench'          # config/bench.yaml
 SECONDS = {True: 15.0, False: 300.0}   # measured per graph: quick, full (2 x 5 min)
@@ -79,7 +80,6 @@ DRAIN_S = 0.5                   # frames still in flight when the graph stopped
 SINK = 'gesture_bench'
 PAUSE_S = 0.6                   # silence after each repetition of the speech clip
 LIVE_MARGIN_MS = 100.0
-TOPICS = ('gesture/body', 'gesture/hands', 'gesture/face')
 SPEECH_TEXT = ('Good morning! I am a robot, and I move my arms and my head when I talk. '
                'Look over there, at the door: that is where we are going next.')
 
@@ -131,22 +131,8 @@ def frame_accounting(stamps_by_topic, fps=frames.FPS):
     return last - first + 1, sum(1 for slot in received if first <= slot <= last)
 
 
-def emit_json(result, path=None):
-    """Print ``result`` as indented JSON (sorted keys); with ``path``, write it there too."""
-    text = json.dumps(result, indent=2, sort_keys=True)
-    if path:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, 'w') as f:
-            f.write(text + '\n')
-    print(text)
-
-
 def _round(value, digits=1):
     return None if value is None or not np.isfinite(value) else round(float(value), digits)
-
-
-def _percentile(values, q):
-    return float(np.percentile(values, q)) if len(values) else None
 
 
 def _number(values, key):
@@ -162,110 +148,6 @@ def _count(values, key):
 
 
 # -- the probe (this process's ROS side) ------------------------------------------------------
-
-class SpinningProbe:
-    """
-    A node in an rclpy context of its own on ``domain_id``, spun by a thread: a bench's observer.
-
-    Subclasses create their subscriptions in ``subscribe()`` (called before spinning starts)
-    and keep what they record under ``self._lock``.
-    """
-
-    def __init__(self, domain_id, name, what):
-        """Start the context and the node, subscribe, spin; ``what`` names the bench in errors."""
-        try:
-            import rclpy
-            from rclpy.executors import SingleThreadedExecutor
-        except ImportError as e:
-            raise GestureError(f'{what}: needs ROS 2 (rclpy and the standard messages): '
-                               f'{e}') from None
-        self._rclpy = rclpy
-        self.context = rclpy.context.Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
-        self._lock = threading.Lock()
-        try:
-            self.subscribe()
-        except ImportError as e:
-            raise GestureError(f'{what}: needs ROS 2 (rclpy and the standard messages): '
-                               f'{e}') from None
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
-        self._thread.start()
-
-    def subscribe(self):
-        """Create the subscriptions on ``self.node``."""
-        raise NotImplementedError
-
-    def _spin(self):
-        while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self):
-        """Stop spinning, destroy the node and shut the context down."""
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
-
-
-class Probe(SpinningProbe):
-    """A node that records the arrival of every gesture frame and the latest diagnostics."""
-
-    def __init__(self, domain_id):
-        """Start the probe on ``domain_id``."""
-        super().__init__(domain_id, 'graph_bench_probe', 'graph bench')
-
-    def subscribe(self):
-        """Gesture frames and /diagnostics."""
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseArray
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import JointState
-        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-        self.arrivals = {}
-        self.diagnostics = {}
-        for topic, kind in zip(TOPICS, (PoseArray, PoseArray, JointState)):
-            self.node.create_subscription(kind, topic, self._recorder(topic), qos)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
-                                      QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-        self.reset()
-
-    def _recorder(self, topic):
-        def record(msg):
-            now = time.time()
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            with self._lock:
-                self.arrivals[topic].append((now, stamp))
-        return record
-
-    def _on_diagnostics(self, msg):
-        with self._lock:
-            for status in msg.status:
-                self.diagnostics[status.name] = (
-                    status.message, {kv.key: kv.value for kv in status.values})
-
-    def reset(self):
-        """Forget what was recorded."""
-        with self._lock:
-            self.arrivals = {topic: [] for topic in TOPICS}
-            self.diagnostics = {}
-
-    def frames_seen(self):
-        """Return how many gesture/body frames arrived since the last reset."""
-        with self._lock:
-            return len(self.arrivals[TOPICS[0]])
-
-    def snapshot(self):
-        """Return ({topic: (arrival times, stamps)}, {status name: (message, values)})."""
-        with self._lock:
-            arrivals = {t: tuple(np.array(c, np.float64).reshape(-1, 2).T)
-                        for t, c in self.arrivals.items()}
-            return arrivals, dict(self.diagnostics)
-
 
 # -- PulseAudio -------------------------------------------------------------------------------
 
@@ -370,7 +252,6 @@ def speech_clip(speech=None):
         from gesture_node.audio.tts import speak
         return speak(SPEECH_TEXT), 'espeak-ng'
     except GestureError:
-        from gesture_node.bench.inference import speech_like_signal
         return speech_like_signal(8.0), 'speech-like test signal (espeak-ng not available)'
 
 
@@ -467,13 +348,13 @@ class GraphRun:
 
 def _window(arrivals, start, end):
     """Return (arrival times, stamps) of gesture/body frames that arrived in [start, end]."""
-    times, stamps = arrivals[TOPICS[0]]
+    times, stamps = arrivals[probes.TOPICS[0]]
     keep = (times >= start) & (times <= end)
     return times[keep], stamps[keep]
 
 
 def _frame_keys(prefix, arrivals, values):
-    expected, received = frame_accounting({t: arrivals[t][1] for t in TOPICS})
+    expected, received = frame_accounting({t: arrivals[t][1] for t in probes.TOPICS})
     return {f'{prefix}_frames_expected': int(expected),
             f'{prefix}_dropped_frames': int(expected - received),
             f'{prefix}_mfcc_gaps': _count(values, 'gaps')}
@@ -491,10 +372,10 @@ def live_result(run, seconds):
     algorithmic = _number(gen, 'algorithmic_latency_ms')
     smoothing = (algorithmic - network_ms - mfcc_ms
                  if None not in (algorithmic, network_ms) else None)
-    p95 = _percentile(latency, 95)
+    p95 = percentile(latency, 95)
     result = {
         'live_seconds': round(end - start, 1),
-        'live_latency_ms_p50': _round(_percentile(latency, 50)),
+        'live_latency_ms_p50': _round(percentile(latency, 50)),
         'live_latency_ms_p95': _round(p95),
         'live_latency_ms_max': _round(float(latency.max()) if latency.size else None),
         'live_lookahead_ms': _round(algorithmic),
@@ -524,7 +405,7 @@ def scheduled_result(run, seconds):
     result = {
         'scheduled_seconds': round(end - start, 1),
         'scheduled_lead_ms_min': _round(float(lead.min()) if lead.size else None),
-        'scheduled_lead_ms_p50': _round(_percentile(lead, 50)),
+        'scheduled_lead_ms_p50': _round(percentile(lead, 50)),
         'scheduled_late_frames': int(np.count_nonzero(lead < 0.0)),
         'scheduled_frames_measured': int(lead.size),
         'scheduled_publish_lead_ms_p50': _round(
@@ -558,7 +439,7 @@ def run_graph_bench(quick=True, model=None, speech=None, seconds=None):
         model_path, result['graph_bench_model'] = bench_model(tmp, model)
         samples, result['graph_bench_speech'] = speech_clip(speech)
         clip, long = write_speech(tmp, samples, START_TIMEOUT_S + WARMUP_S + seconds + 10.0)
-        probe = Probe(domain_id)
+        probe = probes.Probe(domain_id)
         try:
             result.update(_live(probe, env, model_path, long, seconds, tmp))
             run = GraphRun(probe, ['--audio', str(clip), '--set', f'gesture.model={model_path}'],

@@ -45,13 +45,6 @@ RECENT_S = 5.0                # a problem this recent keeps the diagnostic at WA
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval while a bus thread runs (Python's: 5 ms)
 
 
-def joint_limits(specs):
-    """Return the JointLimits of some JointSpecs of a joint map."""
-    return JointLimits([s.name for s in specs], [s.lower for s in specs],
-                       [s.upper for s in specs], [s.max_velocity for s in specs],
-                       [s.max_acceleration for s in specs], [s.rest for s in specs])
-
-
 def _link_up(driver, t, reconnect):
     """
     Tell whether ``driver``'s link is up at ``t``, calling ``reconnect`` when it was lost.
@@ -131,7 +124,7 @@ class DynamixelDriver:
         self.bus = DynamixelBus(port, baud_rate, joints, profile_velocity, profile_acceleration,
                                 return_delay_us, latency_timer_ms)
         self.rate_hz = float(rate_hz or joint_map.rate_hz)
-        self.follower = CommandFollower(joint_limits(specs), self.rate_hz, watchdog_s)
+        self.follower = CommandFollower(JointLimits.from_specs(specs), self.rate_hz, watchdog_s)
         self.reconnect_interval_s = float(reconnect_interval_s)
         self.lost = None               # why the port is gone, while it is
         self.reconnects = 0
@@ -246,7 +239,7 @@ class MaestroDriver:
             self.maestro = MaestroSerial(port, channels, baud, device_number=device_number,
                                          crc=crc)
         self.rate_hz = float(rate_hz or joint_map.rate_hz)
-        self.follower = CommandFollower(joint_limits(specs), self.rate_hz, watchdog_s)
+        self.follower = CommandFollower(JointLimits.from_specs(specs), self.rate_hz, watchdog_s)
         self.reconnect_interval_s = float(reconnect_interval_s)
         self.lost = None
         self.reconnects = 0

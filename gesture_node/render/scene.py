@@ -47,6 +47,7 @@ from tqdm import tqdm
 from gesture_node import frames
 from gesture_node.audio import io
 from gesture_node.errors import GestureError
+from gesture_node.geometry import unit
 from gesture_node.render.robot import resolve_robot
 from gesture_node.render.robot import RobotFigure
 from gesture_node.robot.retarget import axis_angle_to_matrix
@@ -63,13 +64,8 @@ SHADOW_SCALE = 4
 SHADOW_OPACITY = 0.42
 
 
-def _unit(v):
-    v = np.asarray(v, float)
-    return v / np.linalg.norm(v)
-
-
-LIGHT = _unit((0.5, -0.45, 1.0))    # towards the key light: front, the character's right, above
-SHADOW_LIGHT = _unit((0.15, -0.12, 1.0))  # the shadow's light: nearly overhead
+LIGHT = unit((0.5, -0.45, 1.0))    # towards the key light: front, the character's right, above
+SHADOW_LIGHT = unit((0.15, -0.12, 1.0))  # the shadow's light: nearly overhead
 
 BACKGROUND_TOP = (251, 251, 252)
 BACKGROUND_BOTTOM = (226, 229, 235)
@@ -110,8 +106,8 @@ class Camera:
         self.position = np.asarray(position, float)
         self.target = np.asarray(target, float)
         self.size = tuple(int(s) for s in size)
-        forward = _unit(self.target - self.position)
-        right = _unit(np.cross(forward, (0.0, 0.0, 1.0)))
+        forward = unit(self.target - self.position)
+        right = unit(np.cross(forward, (0.0, 0.0, 1.0)))
         up = np.cross(right, forward)
         self.rotation = np.stack([right, up, forward])       # rows: world -> camera
         self.focal = 0.5 * self.size[1] / math.tan(math.radians(fov_deg) / 2.0)
@@ -143,7 +139,7 @@ class Camera:
     def screen_direction(self, v):
         """Return the unit 2D pixel direction of the world direction ``v``."""
         c = self.rotation @ v
-        return _unit((c[0], -c[1]))
+        return unit((c[0], -c[1]))
 
     @classmethod
     def framing(cls, points, size=SIZE, azimuth_deg=28.0, elevation_deg=9.0, margin=0.07):
@@ -331,9 +327,9 @@ def _shadow_capsules(solids):
 
 def _frame_of(body, across):
     """Columns x forward, y left, z up of a segment frame: z = body axis, y ~ ``across``."""
-    z = _unit(body)
+    z = unit(body)
     y = across - np.dot(across, z) * z
-    y = _unit(y) if np.linalg.norm(y) > 1e-9 else _unit(np.cross(z, (1.0, 0.0, 0.0)))
+    y = unit(y) if np.linalg.norm(y) > 1e-9 else unit(np.cross(z, (1.0, 0.0, 0.0)))
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
@@ -362,7 +358,7 @@ def character_solids(cam, body, head_rotation, hands, face, offset=(0.0, 0.0, 0.
     for hand in hands:
         solids.extend(_hand_solids(hand))
     head = chest @ axis_angle_to_matrix(head_rotation)
-    front = j['head_center'] + scale * HEAD_RADII[0] * _unit(cam.position - j['head_center'])
+    front = j['head_center'] + scale * HEAD_RADII[0] * unit(cam.position - j['head_center'])
     members = _head_solids(cam, j['head_center'], head, scale, face)
     solids.append(('group', members, front, _shadow_capsules(members[:1])))
     return solids
@@ -375,7 +371,7 @@ def _hand_solids(hand):
                  h['pinky_mcp']]]
     normal = np.cross(palm[2] - palm[0], palm[5] - palm[0])
     if np.linalg.norm(normal) > 1e-9:
-        light = abs(float(np.dot(_unit(normal), LIGHT)))
+        light = abs(float(np.dot(unit(normal), LIGHT)))
         solids.append(('polygon', palm, _tone(SKIN_RGB, 0.72 + 0.3 * light), None))
     for a, b in frames.HAND_BONES:
         tip = b.endswith('tip')

@@ -50,6 +50,8 @@ import numpy as np
 from gesture_node import frames
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
+from gesture_node.geometry import axis_angle_to_matrix
+from gesture_node.geometry import unit
 
 SIDES = ('left', 'right')
 ARM_FEATURES = ('shoulder_pitch', 'shoulder_roll', 'elbow_yaw', 'elbow_roll', 'hand_close')
@@ -77,25 +79,11 @@ def _ry(a):
 
 
 def _unit(v):
-    n = np.linalg.norm(v)
-    return v / n if n > 1e-9 else np.full(3, np.nan)
+    return unit(v, min_norm=1e-9, degenerate=math.nan)
 
 
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def axis_angle_to_matrix(rotvec):
-    """Rotation matrix of an axis-angle vector (Rodrigues)."""
-    rotvec = np.asarray(rotvec, float)
-    angle = np.linalg.norm(rotvec)
-    if not math.isfinite(angle):
-        return np.full((3, 3), math.nan)  # the safety filter holds joints fed NaN
-    if angle < 1e-12:
-        return np.eye(3)
-    x, y, z = rotvec / angle
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
 
 
 def zyx_euler(matrix):

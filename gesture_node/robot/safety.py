@@ -60,12 +60,17 @@ class JointLimits:
                 raise GestureError(f'joint limits: {name!r} rest is outside its limits')
 
     @classmethod
-    def from_joint_map(cls, joint_map):
-        """Limits of the joints a JointMap drives (already merged URDF + map)."""
-        specs = list(joint_map.joints.values())
+    def from_specs(cls, specs):
+        """Limits of some JointSpecs of a joint map (already merged URDF + map), in order."""
+        specs = list(specs)
         return cls([s.name for s in specs], [s.lower for s in specs], [s.upper for s in specs],
                    [s.max_velocity for s in specs], [s.max_acceleration for s in specs],
                    [s.rest for s in specs])
+
+    @classmethod
+    def from_joint_map(cls, joint_map):
+        """Limits of the joints a JointMap drives."""
+        return cls.from_specs(joint_map.joints.values())
 
     @classmethod
     def from_robot_model(cls, model, max_acceleration, joints=None):

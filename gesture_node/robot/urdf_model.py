@@ -29,6 +29,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from gesture_node.errors import GestureError
+from gesture_node.geometry import rotation_about
 
 JOINT_TYPES = ('fixed', 'revolute', 'continuous', 'prismatic')
 MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
@@ -248,16 +249,9 @@ def _origin(element, what, source):
 
 
 def _rotation(axis, angle):
-    """4x4 rotation by ``angle`` about the unit vector ``axis`` (Rodrigues)."""
-    x, y, z = axis
-    c, s = math.cos(angle), math.sin(angle)
-    t = 1.0 - c
+    """Return the 4x4 rotation by ``angle`` about the unit vector ``axis``."""
     out = np.eye(4)
-    out[:3, :3] = [
-        [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
-        [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
-        [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
-    ]
+    out[:3, :3] = rotation_about(axis, angle)
     return out
 
 

@@ -63,6 +63,7 @@ from gesture_node import skeleton
 from gesture_node import smoothing
 from gesture_node.data.annotate import face_geometry
 from gesture_node.data.importers.beat2 import fit_bone_lengths
+from gesture_node.geometry import unit
 
 MP_TO_REP = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 GL_TO_MP = np.diag([1.0, -1.0, -1.0])    # the face matrix's camera (OpenGL) -> MediaPipe axes
@@ -92,10 +93,6 @@ def _mid(a, b):
     return 0.5 * (a + b)
 
 
-def _unit(v):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
 def body_keypoints(pose_world):
     """Return the 13 body keypoints (N, 13, 3), REP, pelvis at the origin, from world landmarks."""
     p = to_rep(pose_world)
@@ -104,7 +101,7 @@ def body_keypoints(pose_world):
     pelvis = _mid(j['left_hip'], j['right_hip'])
     neck = _mid(j['left_shoulder'], j['right_shoulder'])
     head = _mid(j['left_ear'], j['right_ear'])
-    up = _unit(_mid(j['left_eye'], j['right_eye']) - _mid(j['mouth_left'], j['mouth_right']))
+    up = unit(_mid(j['left_eye'], j['right_eye']) - _mid(j['mouth_left'], j['mouth_right']))
     span = np.linalg.norm(j['left_ear'] - j['right_ear'], axis=-1, keepdims=True)
     named = {'head_top': head + HEAD_TOP_PER_EAR_SPAN * span * up, 'head_center': head,
              'neck': neck, 'spine': _mid(neck, pelvis), 'pelvis': pelvis}
@@ -151,9 +148,9 @@ def hand_shapes(hands_image, width, height):
 
 def chest_frames(body):
     """Rotation (N, 3, 3) of the chest: columns x forward, y left, z up (spine -> neck)."""
-    z = _unit(body[:, frames.BODY['neck']] - body[:, frames.BODY['spine']])
+    z = unit(body[:, frames.BODY['neck']] - body[:, frames.BODY['spine']])
     across = body[:, frames.BODY['left_shoulder']] - body[:, frames.BODY['right_shoulder']]
-    y = _unit(across - np.sum(across * z, axis=-1, keepdims=True) * z)
+    y = unit(across - np.sum(across * z, axis=-1, keepdims=True) * z)
     return np.stack([np.cross(y, z), y, z], axis=-1)
 
 

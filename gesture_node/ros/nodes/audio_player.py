@@ -15,11 +15,11 @@
 """
 The ``audio_player`` node: audio known ahead (file, TTS, rosbag2) -> audio/mfcc, scheduled.
 
-A thin shell around gesture_node.audio.capture.ScheduledFeed (and AudioOutput with
+A thin shell around gesture_node.audio.schedule.ScheduledFeed (and AudioOutput with
 ``play_audio``). Exactly one of ``file``, ``say`` and ``bag`` names the source.
 
 Start: the node first waits until audio/mfcc has ``wait_for_subscribers`` subscribers (matched
-for 0.3 s, audio_source.StartGate), at most ``wait_for_subscribers_timeout_s`` (then it starts
+for 0.3 s, schedule.StartGate), at most ``wait_for_subscribers_timeout_s`` (then it starts
 anyway, with a warning). Under ``ros2 launch`` every node is a process of its own and discovery
 takes a while: without the wait, the first blocks (best effort, not kept for late joiners)
 would be gone before the gesture node is matched. Under ``gesture run`` the gesture node is
@@ -54,7 +54,8 @@ from std_msgs.msg import Bool
 
 from gesture_node import frames
 from gesture_node.audio.bags import SAMPLE_FORMATS
-from gesture_node.audio.capture import AudioOutput, load_source, ScheduledFeed, StartGate
+from gesture_node.audio.playback import AudioOutput
+from gesture_node.audio.schedule import load_source, ScheduledFeed, StartGate
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, OK, WARN

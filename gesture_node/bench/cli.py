@@ -1,0 +1,97 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``gesture bench``: every benchmark in one run, its figures and their targets as JSON.
+
+The ROS 2 graph benchmarks start processes of their own and run first, on a quiet machine and
+before this process pins itself to one core (which they would inherit) and imports torch:
+ros_graph (live and scheduled graphs in one ``gesture run`` process each), node_processes
+(microphone and gesture_generator each in its own process, CPU per node), robot_graph and
+robot_safety. The inference path runs last, pinned to one core with one thread per library.
+"""
+
+from gesture_node.bench import inference
+from gesture_node.bench import node_processes
+from gesture_node.bench import robot_graph
+from gesture_node.bench import robot_safety
+from gesture_node.bench import ros_graph
+from gesture_node.bench.measure import emit_json
+from gesture_node.bench.measure import peak_rss_kb
+from gesture_node.errors import GestureError
+
+
+def all_targets():
+    """Return the targets of every benchmark: inference, robot safety, ROS and robot graphs."""
+    return {**inference.TARGETS, **robot_safety.TARGETS, **ros_graph.TARGETS,
+            **node_processes.TARGETS, **robot_graph.TARGETS}
+
+
+def node_bench_keys(full, model_path):
+    """Return the ``node_*`` keys of node_bench, or ``node_reason`` if the nodes cannot run."""
+    try:
+        return {**node_processes.run_node_bench(quick=not full, model=model_path),
+                'node_reason': None}
+    except GestureError as e:
+        return {'node_reason': str(e)}
+
+
+def verdicts(result):
+    """Compare the measured figures with the targets."""
+    out = {}
+    for key, (op, bound) in all_targets().items():
+        value = result.get(key)
+        if value is None:
+            out[key] = None
+        else:
+            out[key] = bool(value >= bound) if op == '>=' else bool(value <= bound)
+    return out
+
+
+def run(model_path=None, seconds=60.0, full=False):
+    """Run every benchmark; return the result dict (``full``: the 10-minute robot fuzz)."""
+    # All four start processes of their own: before pinning (which they would inherit) and
+    # before torch is imported; the ROS graphs first, on a quiet machine.
+    others = ros_graph.run_graph_bench(quick=not full, model=model_path)
+    others.update(node_bench_keys(full, model_path))
+    others.update(robot_graph.run_robot_graph_bench(quick=not full, model=model_path))
+    others.update(robot_safety.run_robot_bench(quick=not full))
+    result = inference.run_inference_bench(model_path, seconds)
+    result.update(others)
+    result['targets'] = {k: f'{op} {bound:g}' for k, (op, bound) in all_targets().items()}
+    result['meets_target'] = verdicts(result)
+    result['bench_peak_rss_mb_with_torch'] = peak_rss_kb() / 1024.0
+    return result
+
+
+def add_arguments(parser):
+    """Add the ``gesture bench`` options to ``parser``."""
+    parser.add_argument('--json', help='write the results to this JSON file')
+    parser.add_argument('--model', help='model .onnx whose configuration to benchmark (default: '
+                                        'the bundled model, else the default configuration)')
+    parser.add_argument('--seconds', type=float, default=60.0,
+                        help='seconds of audio per measurement (default 60)')
+    parser.add_argument('--full', action='store_true',
+                        help='full length: 10 minutes each of fuzzed robot input, of ROS graph '
+                             'streaming (one process) and of the live nodes in their own '
+                             'processes, 2 minutes per robot graph (default: about 3 minutes '
+                             'in all)')
+
+
+def main(args):
+    """Run ``gesture bench`` with parsed ``args``."""
+    if args.seconds <= 0:
+        raise GestureError('--seconds must be > 0')
+    result = run(args.model, args.seconds, args.full)
+    emit_json(result, args.json)
