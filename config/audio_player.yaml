@@ -16,9 +16,9 @@ audio_player:
     audio_device: ''
     rate: 1.0                # playback speed
     loop: false
-    # MFCC published this far ahead of its stamp: a scheduled gesture node needs 4.73 s
-    # (receptive field 66 frames + 5 of centred smoothing), the rest is its frames' lead
-    # (target >= 0.2 s, the remaining 1.57 s absorbs scheduling stalls of a loaded machine)
+    # MFCC published this far ahead of its stamp: a scheduled gesture node needs the model's
+    # scheduled lookahead (receptive field + centred smoothing, from its card), the rest is its
+    # frames' lead (target >= 0.2 s, and room for scheduling stalls of a loaded machine)
     lead_s: 6.5
     publish_clock: false     # /clock from the audio clock (for use_sim_time graphs)
     start_delay_s: 0.5       # audio time 0 = start (subscribers there) + this

@@ -13,8 +13,7 @@ gesture_run:
 audio_player:
   ros__parameters:
     loop: true                # one endless utterance: every 15 Hz stamp is expected
-    # Scheduled mode needs each frame's future audio (receptive field 66 frames + 5 of
-    # centred smoothing = 4.73 s) before its stamp; 6.5 s ahead leaves the frames 1.77 s: the
-    # 0.2 s target + 1.57 s for stalls of a loaded machine (5.5 s left 0.77 s, and a 1 s stall
-    # made frames 0.25 s late).
+    # Scheduled mode needs each frame's future audio (the model's scheduled lookahead, from its
+    # card) before its stamp; lead_s is that lookahead + the 0.2 s target + room for stalls of
+    # a loaded machine.
     lead_s: 6.5

@@ -15,7 +15,7 @@ gesture_run:
 audio_player:
   ros__parameters:
     say: Hello! I am a robot, and I move my arms and my head when I talk.
-    lead_s: 6.5               # scheduled mode: 4.7 s of future audio per frame, see sim.yaml
+    lead_s: 6.5               # scheduled mode: the model's lookahead + a margin, see sim.yaml
 
 gesture:
   ros__parameters:

@@ -17,9 +17,9 @@ gesture_run:
 audio_player:
   ros__parameters:
     say: Hello! I am a robot, and I move my arms and my head when I talk.
-    # Scheduled mode needs each frame's future audio (receptive field 66 frames + 5 of
-    # centred smoothing = 4.73 s) before its stamp: publishing the MFCC 6.5 s ahead leaves
-    # the frames 1.77 s, the 0.2 s target plus room for a stalled process (see bench.yaml).
+    # Scheduled mode needs each frame's future audio (the model's scheduled lookahead, from its
+    # card) before its stamp: lead_s is that lookahead + the 0.2 s target + room for a stalled
+    # process (see bench.yaml).
     lead_s: 6.5
 
 gesture:

@@ -56,7 +56,7 @@ def nodes(launch):
         launch.node('gesture', mode='scheduled', model=launch.arg('model')),
         launch.node('retarget', joint_map=robot),
         launch.node('sim_robot', joint_map=robot),
-        *launch.robot_display(robot),
+        *launch.robot_display(robot, simulated=True),
     ]
 
 

@@ -25,6 +25,7 @@ import pytest
 from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig, realtime
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_bus import ERROR_OVERLOAD
+from gesture_node.drivers.servo_drivers import CycleThread
 from gesture_node.errors import GestureError
 
 IDS = (1, 2, 3, 4)
@@ -328,32 +329,34 @@ def test_disconnect_then_reconnect(bus, emulator):
     assert bus.read_state().errors == {}
 
 
-def test_run_loop_survives_a_disconnect(bus, emulator):
+def test_a_cycle_thread_drives_the_bus_through_a_disconnect(bus, emulator):
+    """The driver nodes' bus loop (CycleThread) around the bus: write, read, reconnect."""
     bus.torque(True)
-    states = []
+    states, reconnects = [], []
+
+    def cycle(t):
+        try:
+            if bus.port_lost:
+                reconnects.append(bus.reconnect())
+            bus.write_goals({'j1': 0.2})
+            states.append(bus.read_state())
+        except GestureError:
+            if not bus.port_lost:
+                raise
+            states.append(None)
+        return len(states) < 90 or states[-1] is None
+    loop = CycleThread(50.0, cycle, 'bus test')
     cut = threading.Timer(0.3, emulator.disconnect)
     plug = threading.Timer(0.6, emulator.reconnect)
+    loop.start()
     cut.start()
     plug.start()
-    stats = bus.run_loop(50, lambda: {'j1': 0.2}, states.append, duration_s=1.8,
-                         reconnect_interval_s=0.2)
     cut.join()
     plug.join()
-    assert stats.reconnects >= 1
+    assert wait_for(lambda: not loop.running, timeout=20.0)
+    loop.stop()
+    assert len(reconnects) >= 1
     assert None in states and states[-1] is not None and states[-1].errors == {}
-
-
-def test_run_loop_timing(emulator):
-    with make_bus(emulator.port, 1_000_000, joints()) as bus:
-        bus.torque(True)
-        stats = bus.run_loop(100, lambda: {n: 0.1 for n in bus.by_name}, lambda s: None,
-                             duration_s=1.0)
-    summary = stats.summary()
-    # Never faster than asked; slower only when the machine is overloaded (see benchmark()).
-    assert summary['cycles'] == len(stats.periods_s) + 1 <= 102
-    assert summary['period_p50_ms'] >= 9.5
-    assert summary['busy_p50_ms'] < summary['period_p50_ms']
-    assert summary['jitter_p99_ms'] >= summary['jitter_p50_ms'] >= 0.0
 
 
 def test_realtime_priority_is_restored():

@@ -99,13 +99,13 @@ def test_quick_run_returns_flat_json_with_every_key(result):
 
 
 def test_scheduled_frames_come_ahead_of_their_stamps(result):
-    # The player sends the MFCC lead_s ahead, the gesture node needs 66 + 5 frames of it: a
-    # frame cannot leave earlier than lead_s - 4.73 s before its stamp (its input is not there
-    # yet). How much later it leaves, late frames and the 200 ms target depend on the load of
+    # The player sends the MFCC lead_s ahead, the gesture node needs scheduled_lookahead_ms of
+    # it: a frame cannot leave earlier than lead_s - that before its stamp (its input is not
+    # there yet). How much later it leaves, late frames and the 200 ms target depend on the load of
     # the machine: benchmark figures (ros_graph.TARGETS), not asserted here.
     lead_s = yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text())[
         'audio_player']['ros__parameters']['lead_s']
-    earliest_ms = (lead_s - (66 + 5) / frames.FPS) * 1e3
+    earliest_ms = lead_s * 1e3 - result['scheduled_lookahead_ms']
     assert result['scheduled_lead_ms_min'] <= result['scheduled_lead_ms_p50'] <= (
         earliest_ms + 50.0)
     assert result['scheduled_late_frames'] >= 0

@@ -420,3 +420,13 @@ def test_graph_configs_are_params_files_for_ros(ros_context, tiny_model, graph, 
     finally:
         for node in made:
             node.destroy_node()
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_robot_description_has_one_publisher(path, monkeypatch):
+    """sim_robot publishes /robot_description where it runs, robot_state_publisher elsewhere."""
+    recorded = run_launch_file(path, monkeypatch)
+    simulated = any(n['executable'] == 'sim_robot' for n in recorded.nodes)
+    publisher = next(n for n in recorded.nodes if n['executable'] == 'robot_state_publisher')
+    moved = ('robot_description', '~/robot_description') in (publisher.get('remappings') or [])
+    assert moved == simulated

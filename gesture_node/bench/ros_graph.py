@@ -32,11 +32,10 @@ frame arrives.
 * scheduled: the audio_player plays a speech file in a loop, the gesture node runs in scheduled
   mode. ``scheduled_lead_ms_*`` = stamp - arrival: how long before its audio a frame is there
   (target >= 200 ms for every frame; ``scheduled_late_frames`` counts those after their stamp).
-  The node can emit frame t only once the MFCC up to t + 71 frames (receptive field + centred
-  smoothing, 4.73 s) is in, and the player sends it ``lead_s`` ahead (6.5 s in bench.yaml), so
-  a frame leaves about lead_s - 4.73 s = 1.77 s early; what is left of that margin after the
-  graph's own scheduling is the lead. With 5.5 s (0.77 s) a stall of the graph process of about
-  1 s (seen on the shared 2-core machine, and reproduced with SIGSTOP) made frames 0.2-0.3 s late.
+  The node can emit frame t only once the MFCC up to ``scheduled_lookahead_ms`` past its stamp
+  is in (gesture_stream.scheduled_lookahead_s of the model's card: receptive field + centred
+  smoothing), and the player sends it ``lead_s`` ahead (bench.yaml), so a frame leaves at most
+  lead_s - that lookahead early; what the graph's own scheduling leaves of that is the lead.
 
 Both sources are continuous (a capture that never stops, a looping file), so a run is one
 utterance and every 15 Hz stamp between the first and the last frame received is expected. A
@@ -68,8 +67,10 @@ from gesture_node.audio import features
 from gesture_node.bench.measure import percentile
 from gesture_node.bench.measure import speech_like_signal
 from gesture_node.errors import GestureError
+from gesture_node.model.card import load_model_files
 from gesture_node.ros import environment
 from gesture_node.ros import probes
+from gesture_node.stream.gesture_stream import scheduled_lookahead_s
 
 GRAPH_CONFIG = 'bench'          # config/bench.yaml
 SECONDS = {True: 15.0, False: 300.0}   # measured per graph: quick, full (2 x 5 min)
@@ -437,6 +438,8 @@ def run_graph_bench(quick=True, model=None, speech=None, seconds=None):
     result = {'graph_bench_quick': bool(quick), 'graph_bench_domain_id': domain_id}
     with tempfile.TemporaryDirectory(prefix='gesture-graph-bench-') as tmp:
         model_path, result['graph_bench_model'] = bench_model(tmp, model)
+        card, _ = load_model_files(model_path)
+        result['scheduled_lookahead_ms'] = round(scheduled_lookahead_s(card) * 1e3, 1)
         samples, result['graph_bench_speech'] = speech_clip(speech)
         clip, long = write_speech(tmp, samples, START_TIMEOUT_S + WARMUP_S + seconds + 10.0)
         probe = probes.Probe(domain_id)

@@ -38,7 +38,6 @@ import time
 from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite
 from dynamixel_sdk import PacketHandler
 from dynamixel_sdk import PortHandler
-import numpy as np
 import serial
 
 from gesture_node.errors import GestureError
@@ -156,36 +155,6 @@ class BusState:
     joints: dict
     errors: dict
     stamp: float
-
-
-@dataclass
-class LoopStats:
-    """Timing of a run_loop(): the measured periods between cycle starts."""
-
-    rate_hz: float
-    periods_s: np.ndarray
-    busy_s: np.ndarray  # time spent in each cycle's bus work
-    reconnects: int = 0
-
-    def summary(self):
-        """Period and jitter percentiles in milliseconds."""
-        if len(self.periods_s) == 0:
-            return {'cycles': 0}
-        target = 1.0 / self.rate_hz
-        jitter = np.abs(self.periods_s - target)
-        ms = 1000.0
-        return {
-            'cycles': int(len(self.periods_s)) + 1,
-            'rate_hz': float(1.0 / np.mean(self.periods_s)),
-            'period_p50_ms': float(np.percentile(self.periods_s, 50) * ms),
-            'period_p99_ms': float(np.percentile(self.periods_s, 99) * ms),
-            'period_max_ms': float(np.max(self.periods_s) * ms),
-            'jitter_p50_ms': float(np.percentile(jitter, 50) * ms),
-            'jitter_p99_ms': float(np.percentile(jitter, 99) * ms),
-            'busy_p50_ms': float(np.percentile(self.busy_s, 50) * ms),
-            'busy_p99_ms': float(np.percentile(self.busy_s, 99) * ms),
-            'reconnects': self.reconnects,
-        }
 
 
 def hardware_error_text(bits):
@@ -703,63 +672,3 @@ class DynamixelBus:
                            'hardware_error': hardware_error_text(h.hardware_error)
                            if h.hardware_error else '', 'last_error': h.last_error}
         return out
-
-    # -- loop ------------------------------------------------------------------------------
-
-    def run_loop(self, rate_hz, get_goals, on_state, duration_s=None, should_stop=None,
-                 reconnect_interval_s=1.0, realtime_priority=None):
-        """
-        Run write_goals/read_state at `rate_hz` until `duration_s` or should_stop().
-
-        get_goals() returns {joint: rad} or None; on_state(BusState or None) gets each
-        cycle's state (None while the port is lost). A lost port is re-opened every
-        `reconnect_interval_s`. `realtime_priority` (1..99) runs the loop under SCHED_FIFO
-        where the system allows it (else a warning in self.warnings). Returns LoopStats
-        with the period of every cycle.
-        """
-        with realtime(realtime_priority) as refused:
-            if refused:
-                self.warnings.append(refused)
-            return self._loop(rate_hz, get_goals, on_state, duration_s, should_stop,
-                              reconnect_interval_s)
-
-    def _loop(self, rate_hz, get_goals, on_state, duration_s, should_stop,
-              reconnect_interval_s):
-        period = 1.0 / rate_hz
-        starts, busy, reconnects = [], [], 0
-        start = next_start = time.monotonic()
-        last_attempt = -math.inf
-        lost = False
-        while True:
-            now = time.monotonic()
-            if duration_s is not None and now - start >= duration_s:
-                break
-            if should_stop is not None and should_stop():
-                break
-            starts.append(now)
-            state = None
-            try:
-                if lost and now - last_attempt >= reconnect_interval_s:
-                    last_attempt = now
-                    self.reconnect()
-                    lost = False
-                    reconnects += 1
-                if not lost:
-                    goals = get_goals()
-                    if goals:
-                        self.write_goals(goals)
-                    state = self.read_state()
-            except GestureError:
-                if not self.port_lost:
-                    raise
-                lost = True
-                self._close_port()
-            busy.append(time.monotonic() - now)
-            on_state(state)
-            next_start += period
-            delay = next_start - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_start = time.monotonic()  # overran: start the next cycle now
-        return LoopStats(rate_hz, np.diff(np.array(starts)), np.array(busy), reconnects)

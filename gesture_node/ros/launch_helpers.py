@@ -28,11 +28,13 @@ config (config/sim.yaml or config/dynamixel.yaml, the files ``gesture run`` uses
 
 :func:`launch_description` declares the arguments (``use_sim_time`` is required of every
 launch file) and runs ``nodes`` in an OpaqueFunction. :meth:`Launch.node` starts a package
-node by its ROS name (its executable from gesture_node.ros.registry.NODE_TYPES) with the parameters
-config/NODE.yaml, then the graph config, then ``use_sim_time`` and the overrides, all from the
-installed share folder. :meth:`Launch.robot_display` is robot_state_publisher with the URDF's
-text as ``robot_description`` plus the static transform that places ``gesture_body`` beside the
-robot's root link.
+node by its ROS name (its executable from gesture_node.ros.registry.NODE_TYPES) with the
+parameters config/NODE.yaml, then the graph config, then ``use_sim_time`` and the overrides, all
+from the installed share folder. :meth:`Launch.robot_display` is robot_state_publisher with the
+URDF's text as ``robot_description`` plus the static transform that places ``gesture_body``
+beside the robot's root link. The topic ``/robot_description`` has one publisher: sim_robot in a
+simulated graph (robot_state_publisher's copy then goes to its private namespace), else
+robot_state_publisher.
 
 ``launch``, ``launch_ros`` and ``ament_index_python`` are imported inside the functions, when
 ``ros2 launch`` runs them: importing this module (the core package, its tests) needs none.
@@ -124,15 +126,20 @@ class Launch:
         with open(path) as f:
             return path, f.read()
 
-    def robot_display(self, robot):
-        """Return robot_state_publisher for ``robot`` and the static transform of gesture_body."""
+    def robot_display(self, robot, simulated=False):
+        """
+        Return robot_state_publisher for ``robot`` and the static transform of gesture_body.
+
+        ``simulated``: sim_robot runs in the graph and publishes ``/robot_description``.
+        """
         from launch_ros.actions import Node
         from gesture_node.robot.urdf_model import RobotModel
         path, urdf = self.urdf(robot)
         root = RobotModel.from_string(urdf, path).root
+        remappings = ([('robot_description', '~/robot_description')] if simulated else [])
         return [
             Node(package='robot_state_publisher', executable='robot_state_publisher',
-                 name='robot_state_publisher', output='screen',
+                 name='robot_state_publisher', output='screen', remappings=remappings,
                  parameters=[{'robot_description': urdf, 'use_sim_time': self.sim_time}]),
             Node(package='tf2_ros', executable='static_transform_publisher',
                  name='gesture_body_frame', output='screen',

@@ -378,3 +378,16 @@ class GestureStream:
 def smoothing_delay(mode, sigma=smoothing.DEFAULT_SIGMA):
     """Return the frames a smoothing mode waits before emitting (centered: ceil(3 sigma))."""
     return smoothing.kernel_radius(sigma) if mode == 'centered' else 0
+
+
+def scheduled_lookahead_s(card, sigma=smoothing.DEFAULT_SIGMA):
+    """
+    Return how far past a frame's stamp the scheduled mode needs the MFCC, from a model card.
+
+    Scheduled mode is exact: the network waits for the card's receptive field and the centred
+    smoothing for its half-width, ``(receptive_field + ceil(3 sigma)) / fps`` seconds. MFCC rows
+    are stamped with the centre of their window, so the feature window adds nothing here (it
+    adds to the live latency, :attr:`StreamingMFCC.latency_samples`). An audio source that
+    publishes ahead (the audio_player's ``lead_s``) must lead by more than this.
+    """
+    return (int(card['receptive_field']) + smoothing_delay('centered', sigma)) / float(card['fps'])

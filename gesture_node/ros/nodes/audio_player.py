@@ -29,10 +29,9 @@ audio clock runs at ``rate`` times the node clock.
 
 MFCC blocks are stamped with the audio time of their first row and published ``lead_s``
 (audio-clock seconds) before it. A scheduled gesture node emits frame t once it has the rows up
-to t + its lookahead (the receptive field, 66 frames for the bundled model, + 5 of centred
-smoothing = 4.73 s), so its frames leave ``lead_s`` - 4.73 s before their stamps; the default
-6.5 s leaves 1.77 s, of which 200 ms is the target and the rest absorbs scheduling stalls of
-a loaded machine (up to ~1.1 s measured on the 2-core development machine).
+to its lookahead past t (gesture_stream.scheduled_lookahead_s of its model card: receptive field
++ centred smoothing), so its frames leave ``lead_s`` minus that before their stamps: ``lead_s``
+is that lookahead plus a margin for the 200 ms target and for a stalled process.
 
 With ``play_audio`` the sound card starts the audio at the start time. With ``publish_clock``
 the audio clock goes out on /clock from the start on (for a graph with use_sim_time; this node
@@ -98,8 +97,8 @@ PARAMS = (
           read_only=True),
     Param('rate', 1.0, 'playback speed factor', floating=(0.05, 20.0), read_only=True),
     Param('loop', False, 'repeat the source forever', read_only=True),
-    Param('lead_s', 6.5, 'publish MFCC this far (audio-clock s) ahead of its stamp (a '
-          'scheduled gesture node needs 4.73 s + a margin)', floating=(0.0, 60.0),
+    Param('lead_s', 6.5, 'publish MFCC this far (audio-clock s) ahead of its stamp (the '
+          "model's scheduled lookahead + a margin)", floating=(0.0, 60.0),
           read_only=True),
     Param('publish_clock', False, 'publish /clock from the audio clock', read_only=True),
     Param('start_delay_s', 0.5, 'audio time 0 = start (subscribers there) + this (s)',
