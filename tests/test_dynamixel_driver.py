@@ -24,7 +24,7 @@ import pytest
 
 from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig, realtime
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-from gesture_node.drivers.emulators.dynamixel_bus import ERROR_OVERLOAD
+from gesture_node.drivers.emulators.dynamixel_tables import ERROR_OVERLOAD
 from gesture_node.drivers.servo_drivers import CycleThread
 from gesture_node.errors import GestureError
 

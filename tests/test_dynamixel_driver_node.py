@@ -36,7 +36,7 @@ from sensor_msgs.msg import JointState
 
 from gesture_node.drivers.dynamixel import RAD_PER_TICK
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
 from gesture_node.drivers.servo_drivers import CommandFollower, CycleThread, DynamixelDriver, ERROR
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map

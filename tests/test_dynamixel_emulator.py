@@ -28,10 +28,11 @@ from hypothesis import given, settings, strategies as st
 import pytest
 import serial
 
-from gesture_node.drivers.emulators import dynamixel_bus as bus_mod
+from gesture_node.drivers.emulators import dynamixel_process as bus_process
+from gesture_node.drivers.emulators import dynamixel_tables as tables
 from gesture_node.drivers.emulators import protocol2 as p2
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-from gesture_node.drivers.emulators.dynamixel_bus import EmulatedServo
+from gesture_node.drivers.emulators.dynamixel_servo import EmulatedServo
 from gesture_node.errors import GestureError
 
 PH = PacketHandler(2.0)
@@ -318,7 +319,7 @@ def test_motion_follows_the_profile_over_the_bus(port, emulator):
 
 
 def test_trapezoid_shape_step_by_step():
-    servo = EmulatedServo(bus_mod.MODELS['XM430-W350'], 1, 3)
+    servo = EmulatedServo(tables.MODELS['XM430-W350'], 1, 3)
     now = 0.0
     servo.write(108, (40).to_bytes(4, 'little'), now)
     servo.write(112, (200).to_bytes(4, 'little'), now)
@@ -329,7 +330,7 @@ def test_trapezoid_shape_step_by_step():
         servo.step(dt, t)
         speeds.append(servo.vel)
         t += dt
-    vmax, amax = 200 * bus_mod.VELOCITY_UNIT_TICKS, 40 * bus_mod.ACCELERATION_UNIT_TICKS
+    vmax, amax = 200 * tables.VELOCITY_UNIT_TICKS, 40 * tables.ACCELERATION_UNIT_TICKS
     expected = 1952 / vmax + vmax / amax  # cruise + one ramp's worth
     assert max(speeds) == pytest.approx(vmax)
     assert speeds[10] - speeds[9] == pytest.approx(amax * dt)
@@ -338,7 +339,7 @@ def test_trapezoid_shape_step_by_step():
 
 
 def test_time_based_profile_arrives_on_time():
-    servo = EmulatedServo(bus_mod.MODELS['XM430-W350'], 1, 3)
+    servo = EmulatedServo(tables.MODELS['XM430-W350'], 1, 3)
     servo.write(10, b'\x04', 0.0)  # Drive Mode bit 2: time-based profile
     servo.write(108, (200).to_bytes(4, 'little'), 0.0)  # 200 ms ramps
     servo.write(112, (1000).to_bytes(4, 'little'), 0.0)  # 1000 ms per move
@@ -352,7 +353,7 @@ def test_time_based_profile_arrives_on_time():
 
 
 def test_temperature_rises_with_current():
-    servo = EmulatedServo(bus_mod.MODELS['XM430-W350'], 1, 3)
+    servo = EmulatedServo(tables.MODELS['XM430-W350'], 1, 3)
     servo.write(64, b'\x01', 0.0)
     servo.stall_since, servo.stall_after_s = 0.0, 1e9
     for k in range(600):
@@ -375,7 +376,7 @@ def test_no_reply(port, emulator):
 
 def test_hardware_error_sets_alert_and_drops_torque_until_reboot(port, emulator):
     assert PH.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0)
-    emulator.set_hardware_error(1, bus_mod.ERROR_ELECTRICAL_SHOCK)
+    emulator.set_hardware_error(1, tables.ERROR_ELECTRICAL_SHOCK)
     assert PH.ping(port, 1)[2] == p2.ERR_ALERT
     assert PH.read1ByteTxRx(port, 1, 70) == (0x10, COMM_SUCCESS, p2.ERR_ALERT)
     assert PH.read1ByteTxRx(port, 1, 64)[0] == 0
@@ -393,7 +394,7 @@ def test_overload_trips_after_a_persistent_stall(port, emulator):
     emulator.overload(3, after_s=0.2)
     time.sleep(0.05)
     assert PH.read2ByteTxRx(port, 3, 126)[0] == 1193  # at the current limit
-    assert wait_for(lambda: PH.read1ByteTxRx(port, 3, 70)[0] == bus_mod.ERROR_OVERLOAD)
+    assert wait_for(lambda: PH.read1ByteTxRx(port, 3, 70)[0] == tables.ERROR_OVERLOAD)
     assert PH.read1ByteTxRx(port, 3, 64)[:2] == (0, COMM_SUCCESS)
 
 
@@ -489,22 +490,22 @@ def test_mixed_models_on_one_bus():
 def test_every_model_of_the_bundled_joint_maps_is_emulated():
     """The emulator and the driver know the same models, and the bundled robots use them."""
     import gesture_node.drivers.dynamixel as driver
-    assert set(bus_mod.MODELS) <= set(driver.MODELS)
-    for name, model in bus_mod.MODELS.items():
+    assert set(tables.MODELS) <= set(driver.MODELS)
+    for name, model in tables.MODELS.items():
         assert driver.MODELS[name].number == model.number
         assert driver.MODELS[name].current_unit_a * 1000 == pytest.approx(model.current_unit_ma)
-    servos = bus_mod.servos_of_joint_map('social_robot')
-    assert {name for _, name in servos} <= set(bus_mod.MODELS)
-    assert bus_mod.format_ids(i for i, _ in servos) == '1-15,21-25'
+    servos = bus_process.servos_of_joint_map('social_robot')
+    assert {name for _, name in servos} <= set(tables.MODELS)
+    assert bus_process.format_ids(i for i, _ in servos) == '1-15,21-25'
 
 
 # -- command line ----------------------------------------------------------------------------
 
 def test_parse_ids():
-    assert bus_mod.parse_ids('1-3,7') == [1, 2, 3, 7]
+    assert bus_process.parse_ids('1-3,7') == [1, 2, 3, 7]
     for bad in ('x', '1-300', ''):
         with pytest.raises(GestureError):
-            bus_mod.parse_ids(bad)
+            bus_process.parse_ids(bad)
 
 
 def test_bad_emulator_settings_are_one_line_errors():
@@ -523,10 +524,10 @@ def test_link_never_replaces_a_real_file(tmp_path):
 
 
 def test_joint_map_option_is_shorthand_for_its_ids_and_models(capsys):
-    parser = bus_mod.add_emulator_arguments(argparse.ArgumentParser())
+    parser = bus_process.add_emulator_arguments(argparse.ArgumentParser())
     args = parser.parse_args(['--joint-map', 'social_robot', '--baud', '57600'])
     assert args.ids == '1-15,21-25' and args.model[6] == 'XL330-M288' and args.baud == 57600
-    assert args.model == dict(bus_mod.servos_of_joint_map('social_robot'))
+    assert args.model == dict(bus_process.servos_of_joint_map('social_robot'))
     for wrong in (['--ids', '1-3', '--joint-map', 'social_robot'],
                   ['--model', 'XM430-W350', '--joint-map', 'social_robot'],
                   ['--joint-map', 'no_such_robot']):
@@ -537,22 +538,23 @@ def test_joint_map_option_is_shorthand_for_its_ids_and_models(capsys):
         in errors and 'not allowed with argument --model' in errors
     args = parser.parse_args(['--joint-map', 'social_robot', '--ids', '1-3'])  # ids after
     with pytest.raises(GestureError, match='do not match'):
-        DynamixelBusEmulator(bus_mod.parse_ids(args.ids), args.model)
+        DynamixelBusEmulator(bus_process.parse_ids(args.ids), args.model)
 
 
 def test_emulator_process_of_a_joint_map():
-    with bus_mod.EmulatorProcess(joint_map='social_robot') as proc:
+    with bus_process.EmulatorProcess(joint_map='social_robot') as proc:
         handler = PortHandler(proc.port)
         assert handler.openPort() and handler.setBaudRate(1_000_000)
         found, result = PH.broadcastPing(handler)
         handler.closePort()
     assert result == COMM_SUCCESS
+    servos = bus_process.servos_of_joint_map('social_robot')
     assert {i: number for i, (number, _) in found.items()} == {
-        i: bus_mod.MODELS[name].number for i, name in bus_mod.servos_of_joint_map('social_robot')}
+        i: tables.MODELS[name].number for i, name in servos}
 
 
 def test_emulator_process_runs_like_the_cli():
-    with bus_mod.EmulatorProcess('4-5', 'XM430-W210') as proc:
+    with bus_process.EmulatorProcess('4-5', 'XM430-W210') as proc:
         handler = PortHandler(proc.port)
         assert handler.openPort() and handler.setBaudRate(1_000_000)
         assert PH.ping(handler, 5)[:2] == (1030, COMM_SUCCESS)
@@ -563,7 +565,7 @@ def test_emulator_process_runs_like_the_cli():
 
 
 def test_velocity_mode_spins():
-    servo = EmulatedServo(bus_mod.MODELS['XM430-W350'], 1, 3)
+    servo = EmulatedServo(tables.MODELS['XM430-W350'], 1, 3)
     servo.write(11, b'\x01', 0.0)
     servo.write(64, b'\x01', 0.0)
     servo.write(104, (100).to_bytes(4, 'little'), 0.0)
@@ -571,4 +573,4 @@ def test_velocity_mode_spins():
         servo.step(0.004, k * 0.004)
     assert servo.get('present_velocity') == 100
     assert servo.get('present_position') == pytest.approx(2048 + 100 * 15.633, rel=0.02)
-    assert math.isclose(bus_mod.VELOCITY_UNIT_TICKS, 15.633, rel_tol=1e-3)
+    assert math.isclose(tables.VELOCITY_UNIT_TICKS, 15.633, rel_tol=1e-3)

@@ -325,7 +325,7 @@ def test_bad_run_options(tmp_path, speech, capsys, argv, words):
 def test_dynamixel_graph_against_the_emulator(tmp_path, tiny_model, speech,  # noqa: F811
                                               capsys):
     from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-    from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+    from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
     with DynamixelBusEmulator(model=servos_of_joint_map('social_robot')) as bus:
         start = {s.servo_id: s.get('present_position') for s in bus.servos}
         status = cli.main(['run', 'dynamixel', '--audio', str(speech), '--duration', '6',

@@ -283,7 +283,7 @@ def maestro_channels(joint_map):
 def servo_ids(robot):
     """Return the IDs (Dynamixel) or channels (Maestro) the robot's driver writes."""
     if robot.emulator == 'dynamixel':
-        from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+        from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
         return [i for i, _ in servos_of_joint_map(robot.joint_map)]
     return maestro_channels(robot.joint_map)
 
@@ -292,7 +292,7 @@ def _start_emulator(kind, joint_map):
     """Return (emulator, port, record function, kill function) of an emulator in this process."""
     if kind == 'dynamixel':
         from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-        from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+        from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
         bus = DynamixelBusEmulator(model=servos_of_joint_map(joint_map))
         bus.start()
         return bus, bus.port, bus.goal_write_record, bus.set_no_reply

@@ -45,7 +45,7 @@ from gesture_node import frames
 from gesture_node import share
 from gesture_node import skeleton
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
 from gesture_node.drivers.servo_drivers import CommandFollower
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map

@@ -45,6 +45,7 @@ import usb.backend
 import usb.core
 
 from gesture_node.drivers.emulators import dynamixel_bus
+from gesture_node.drivers.emulators import dynamixel_process
 from gesture_node.drivers.emulators.maestro import EmulatedMaestro
 from gesture_node.drivers.emulators.maestro import MaestroPty
 from gesture_node.drivers.emulators.maestro import MaestroUsbBackend
@@ -70,7 +71,7 @@ def add_arguments(parser):
     dxl = sub.add_parser('dynamixel', help='a Dynamixel Protocol 2.0 bus on a pty',
                          description='Emulate X-series servos on a pseudo-terminal; print the '
                                      'port path and serve until Ctrl-C or SIGTERM.')
-    dynamixel_bus.add_emulator_arguments(dxl)
+    dynamixel_process.add_emulator_arguments(dxl)
     maestro = sub.add_parser('maestro', help='a Pololu Maestro on a pty or USB',
                              description='Emulate a Pololu Maestro; print the path to give '
                                          'the servo_controller (port, or usb_emulator with '
@@ -96,7 +97,7 @@ def main(args):
         args = parser.parse_args(list(args))
     if args.emulator == 'dynamixel':
         emulator = dynamixel_bus.DynamixelBusEmulator(
-            dynamixel_bus.parse_ids(args.ids), args.model, args.baud, args.link)
+            dynamixel_process.parse_ids(args.ids), args.model, args.baud, args.link)
         with emulator:
             _serve(emulator.port)
         return 0
