@@ -35,7 +35,7 @@ from gesture_node.errors import GestureError
 # name -> {sub-name: (module, help)} for command groups.
 COMMANDS = {
     'generate': ('gesture_node.generate', 'speech audio -> gesture sequence (.npz)'),
-    'render': ('gesture_node.render.scene',
+    'render': ('gesture_node.render.video',
                'gesture sequence -> video of the character (and robot)'),
     'demo': ('gesture_node.demo', 'speak a sentence, generate gestures, render out/demo.mp4'),
     'run': ('gesture_node.ros.run', 'run a ROS 2 graph config in one process'),

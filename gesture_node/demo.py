@@ -45,7 +45,7 @@ def _stage(number, total, text):
 
 def run_demo(text=None, out_dir='out', model_path=None, robot=DEMO_ROBOT, size=(1280, 720)):
     """Run the demo; return the paths written (npz, wav, mp4)."""
-    from gesture_node.render import scene
+    from gesture_node.render import video
     text = DEFAULT_TEXT if text is None else text
     total = 5
     t0 = time.perf_counter()
@@ -64,7 +64,7 @@ def run_demo(text=None, out_dir='out', model_path=None, robot=DEMO_ROBOT, size=(
     io.write_wav(wav, samples, features.SAMPLE_RATE)
     beside = f' with the {robot} beside the character' if robot else ''
     _stage(5, total, f'rendering {mp4}{beside}')
-    scene.render_video(seq, mp4, (samples, features.SAMPLE_RATE), size=size, robot=robot)
+    video.render_video(seq, mp4, (samples, features.SAMPLE_RATE), size=size, robot=robot)
     print(f'done in {time.perf_counter() - t0:.1f} s: {mp4}', file=sys.stderr)
     return npz, wav, mp4
 

@@ -32,7 +32,9 @@ import pytest
 from gesture_node import frames
 from gesture_node import skeleton
 from gesture_node.errors import GestureError
+from gesture_node.render import drawing
 from gesture_node.render import scene
+from gesture_node.render import video
 from gesture_node.render.robot import resolve_robot
 from gesture_node.render.robot import robot_commands
 
@@ -76,7 +78,7 @@ def raised_left_arm(n_frames, rest_frames=1):
 def test_rest_still_puts_the_character_in_the_middle(tmp_path):
     seq = skeleton.rest_sequence(2)
     path = tmp_path / 'rest.png'
-    image = scene.render_still(seq, 0.0, str(path), size=SMALL)
+    image = video.render_still(seq, 0.0, str(path), size=SMALL)
     assert Image.open(path).size == SMALL and np.array_equal(np.asarray(Image.open(path)),
                                                              np.asarray(image))
     mask = body_mask(image)
@@ -118,7 +120,7 @@ def face_change(weights, size=SMALL, head_rotation=(0.0, 0.0, 0.0)):
     before, after = (np.asarray(renderer.frame(k)).astype(int) for k in (0, 2))
     changed = np.abs(after - before).sum(axis=-1) > 30
     center = pixel(renderer, seq.body[0, frames.BODY['head_center']])
-    radius = renderer.camera.focal * scene.HEAD_RADII[2] / renderer.camera.to_camera(
+    radius = renderer.camera.focal * drawing.HEAD_RADII[2] / renderer.camera.to_camera(
         seq.body[0, frames.BODY['head_center']] + renderer.offset)[2]
     return changed, before, after, center, radius
 
@@ -185,9 +187,9 @@ def test_robot_follows_the_arm_within_its_velocity_limit():
 
 def test_robot_renders_beside_the_character(tmp_path):
     seq = raised_left_arm(45)
-    image = scene.render_still(seq, 0.0, str(tmp_path / 'a.png'), size=SMALL,
+    image = video.render_still(seq, 0.0, str(tmp_path / 'a.png'), size=SMALL,
                                robot='urdf/social_robot.urdf')
-    later = scene.render_still(seq, 1.4, str(tmp_path / 'b.png'), size=SMALL,
+    later = video.render_still(seq, 1.4, str(tmp_path / 'b.png'), size=SMALL,
                                robot='urdf/social_robot.urdf')
     a = np.asarray(image).astype(int)
     ys, xs = np.nonzero(body_mask(image))
@@ -203,7 +205,7 @@ def test_robot_faces_point_outwards_and_only_front_faces_are_drawn():
     pose = np.eye(4)
     pose[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     pose[:3, 3] = (0.1, 0.2, 0.3)
-    camera = scene.Camera((3.0, 1.0, 1.0), (0.0, 0.0, 0.0))
+    camera = drawing.Camera((3.0, 1.0, 1.0), (0.0, 0.0, 0.0))
     for shape in (Shape('box', pose, (0.1, 0.2, 0.3), (0.5, 0.5, 0.5)),
                   Shape('cylinder', pose, (0.05, 0.4), (0.5, 0.5, 0.5))):
         faces, normals = shape.facets()
@@ -263,7 +265,7 @@ def test_a_urdf_without_a_bundled_joint_map_needs_one(tmp_path):
 
 def parse(argv):
     parser = argparse.ArgumentParser()
-    scene.add_arguments(parser)
+    video.add_arguments(parser)
     return parser.parse_args(argv)
 
 
@@ -282,12 +284,12 @@ def test_video_has_30_fps_frames_and_the_npz_audio(tmp_path):
     seq.save(str(tmp_path / 'seq.npz'), audio=(0.3 * np.sin(2 * np.pi * 220 * t)).astype(
         np.float32), sample_rate=np.int32(rate))
     out = tmp_path / 'out' / 'clip.mp4'
-    scene.main(parse([str(tmp_path / 'seq.npz'), '-o', str(out), '--size', '320x180']))
+    video.main(parse([str(tmp_path / 'seq.npz'), '-o', str(out), '--size', '320x180']))
     info = ffprobe(out)
-    video = [s for s in info['streams'] if s['codec_type'] == 'video']
+    picture = [s for s in info['streams'] if s['codec_type'] == 'video']
     sound = [s for s in info['streams'] if s['codec_type'] == 'audio']
-    assert len(video) == 1 and len(sound) == 1
-    v = video[0]
+    assert len(picture) == 1 and len(sound) == 1
+    v = picture[0]
     assert (v['codec_name'], v['width'], v['height']) == ('h264', 320, 180)
     assert v['pix_fmt'] == 'yuv420p'
     assert v['r_frame_rate'] == '30/1' and int(v['nb_read_frames']) == 30
@@ -302,7 +304,7 @@ def test_audio_file_close_in_length_is_padded_with_a_warning(tmp_path, capsys):
     skeleton.rest_sequence(15).save(str(tmp_path / 'seq.npz'))
     write_wav(str(tmp_path / 'speech.wav'), np.zeros(int(0.7 * 16000)), 16000)
     out = tmp_path / 'clip.mp4'
-    scene.main(parse([str(tmp_path / 'seq.npz'), '--audio', str(tmp_path / 'speech.wav'),
+    video.main(parse([str(tmp_path / 'seq.npz'), '--audio', str(tmp_path / 'speech.wav'),
                       '--robot', 'social_robot', '-o', str(out), '--size', '320x180']))
     assert 'padded' in capsys.readouterr().err
     info = ffprobe(out)
@@ -314,14 +316,14 @@ def test_audio_file_close_in_length_is_padded_with_a_warning(tmp_path, capsys):
 
 def test_match_audio_pads_trims_and_refuses(capsys):
     rate = 1000
-    assert len(scene.match_audio(np.ones(1200), rate, 1.0, 'x')) == 1000
+    assert len(video.match_audio(np.ones(1200), rate, 1.0, 'x')) == 1000
     assert 'trimmed' in capsys.readouterr().err
-    padded = scene.match_audio(np.ones(700), rate, 1.0, 'x')
+    padded = video.match_audio(np.ones(700), rate, 1.0, 'x')
     assert len(padded) == 1000 and padded[699] == 1.0 and padded[700] == 0.0
-    scene.match_audio(np.ones(990), rate, 1.0, 'x')
+    video.match_audio(np.ones(990), rate, 1.0, 'x')
     assert capsys.readouterr().err.count('warning') == 1        # only the 0.3 s one
     with pytest.raises(GestureError, match='shorter than the motion'):
-        scene.match_audio(np.ones(400), rate, 1.0, 'speech.wav')
+        video.match_audio(np.ones(400), rate, 1.0, 'speech.wav')
 
 
 def test_bad_input_is_one_clear_error(tmp_path, monkeypatch):
@@ -340,15 +342,15 @@ def test_bad_input_is_one_clear_error(tmp_path, monkeypatch):
     ]
     for argv, message in cases:
         with pytest.raises(GestureError, match=message):
-            scene.main(parse(argv))
+            video.main(parse(argv))
     monkeypatch.setenv('PATH', str(tmp_path))          # no ffmpeg on this PATH
     with pytest.raises(GestureError, match='ffmpeg not found'):
-        scene.main(parse([seq, '-o', write]))
+        video.main(parse([seq, '-o', write]))
     assert not (tmp_path / 'x.mp4').exists()
 
 
 def test_png_output_is_a_still(tmp_path):
     skeleton.rest_sequence(15).save(str(tmp_path / 'seq.npz'))
-    scene.main(parse([str(tmp_path / 'seq.npz'), '-o', str(tmp_path / 'still.png'),
+    video.main(parse([str(tmp_path / 'seq.npz'), '-o', str(tmp_path / 'still.png'),
                       '--time', '0.5', '--size', '320x180']))
     assert Image.open(tmp_path / 'still.png').size == (320, 180)

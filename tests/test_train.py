@@ -272,9 +272,9 @@ def test_sigint_writes_a_checkpoint_and_resume_continues(toy_data, tmp_path):
     config = tiny_config(tmp_path, method='paper', iterations=100000, checkpoint_every=100000,
                          validate_every=100000)
     driver = ('import argparse, sys\n'
-              'from gesture_node import train\n'
+              'from gesture_node.train import trainer\n'
               'parser = argparse.ArgumentParser()\n'
-              'train.add_arguments(parser)\n'
+              'trainer.add_arguments(parser)\n'
               'try:\n'
               '    trainer.main(parser.parse_args(sys.argv[1:]))\n'
               'except KeyboardInterrupt:\n'

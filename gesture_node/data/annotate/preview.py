@@ -32,7 +32,9 @@ from gesture_node import frames
 from gesture_node import skeleton
 from gesture_node.audio import io
 from gesture_node.data.annotate import extract
+from gesture_node.render import drawing
 from gesture_node.render import scene
+from gesture_node.render import video
 
 HEIGHT = 360
 POSE_LINES = ((11, 12), (11, 13), (13, 15), (12, 14), (14, 16), (11, 23), (12, 24), (23, 24),
@@ -58,7 +60,7 @@ def full_sequence(parts, duration):
 
 
 class PreviewFrames:
-    """The side-by-side frames of the preview, the interface scene.write_video reads."""
+    """The side-by-side frames of the preview, the interface video.write_video reads."""
 
     def __init__(self, info, tracks, parts, height=HEIGHT):
         _, self.cv2 = extract.import_mediapipe()
@@ -144,9 +146,9 @@ def write_preview(info, tracks, parts, out, progress=True, height=HEIGHT):
     composer = PreviewFrames(info, tracks, parts, height)
     try:
         seconds = len(composer) / composer.fps
-        samples, rate = io.load_audio(info.path, target_rate=scene.AUDIO_RATE,
+        samples, rate = io.load_audio(info.path, target_rate=drawing.AUDIO_RATE,
                                       normalize=False)
-        sound = (scene.match_audio(samples, rate, seconds, info.path), rate)
-        return scene.write_video(composer, out, sound, progress=progress)
+        sound = (video.match_audio(samples, rate, seconds, info.path), rate)
+        return video.write_video(composer, out, sound, progress=progress)
     finally:
         composer.close()
