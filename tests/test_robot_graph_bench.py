@@ -27,8 +27,9 @@ import time
 import numpy as np
 import pytest
 
+from gesture_node.bench import bus_figures
 from gesture_node.bench import cli as bench_cli
-from gesture_node.bench import robot_graph as rgb
+from gesture_node.bench import robot_graph
 from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.maestro import EmulatedMaestro
@@ -41,28 +42,28 @@ RUN_GRAPHS = ('dxl_run', 'dxl_nodes_servo_killed', 'maestro_run', 'maestro_nodes
 # -- the figures ------------------------------------------------------------------------------
 
 def test_rate_counts_intervals_over_the_span():
-    assert rgb.rate_hz([1.0, 1.5, 2.0, 2.5]) == pytest.approx(2.0)
-    assert rgb.rate_hz([3.0]) is None and rgb.rate_hz([]) is None
-    assert rgb.rate_hz([2.0, 2.0]) is None
+    assert bus_figures.rate_hz([1.0, 1.5, 2.0, 2.5]) == pytest.approx(2.0)
+    assert bus_figures.rate_hz([3.0]) is None and bus_figures.rate_hz([]) is None
+    assert bus_figures.rate_hz([2.0, 2.0]) is None
 
 
 def test_cycle_starts_merge_writes_of_one_cycle():
     # the Maestro's Set Targets of one cycle come microseconds apart
     times = [0.0, 0.0002, 0.0004, 0.02, 0.0201, 0.0403, 0.0409, 0.042]
-    assert rgb.cycle_starts(times, 0.001).tolist() == [0.0, 0.02, 0.0403, 0.042]
-    assert rgb.cycle_starts([0.02, 0.0, 0.0005], 0.001).tolist() == [0.0, 0.02]
-    assert rgb.cycle_starts([], 0.001).size == 0
+    assert bus_figures.cycle_starts(times, 0.001).tolist() == [0.0, 0.02, 0.0403, 0.042]
+    assert bus_figures.cycle_starts([0.02, 0.0, 0.0005], 0.001).tolist() == [0.0, 0.02]
+    assert bus_figures.cycle_starts([], 0.001).size == 0
 
 
 def test_jitter_is_the_distance_of_each_period_from_the_configured_one():
-    np.testing.assert_allclose(rgb.jitter_ms([0.0, 0.02, 0.05, 0.065], 50.0), [0.0, 10.0, 5.0],
-                               atol=1e-9)
+    np.testing.assert_allclose(bus_figures.jitter_ms([0.0, 0.02, 0.05, 0.065], 50.0),
+                               [0.0, 10.0, 5.0], atol=1e-9)
 
 
 def test_per_servo_rates_count_writes_in_the_window():
     times = [0.0, 0.1, 0.2, 0.3, 0.0, 0.2, 0.25, 5.0]
     ids = [1, 1, 1, 1, 2, 2, 3, 3]
-    rates = rgb.per_servo_rates(times, ids, [1, 2, 3, 4], 0.0, 1.0)
+    rates = bus_figures.per_servo_rates(times, ids, [1, 2, 3, 4], 0.0, 1.0)
     assert rates == {1: pytest.approx(10.0), 2: pytest.approx(5.0), 3: 0.0, 4: 0.0}
 
 
@@ -70,14 +71,14 @@ def test_command_to_write_takes_the_first_write_after_receipt():
     stamps = [10.0, 10.1, 10.2, 10.3]
     received = [10.001, 10.102, 10.215, 10.4]
     writes = [10.0, 10.005, 10.11, 10.215, 10.3]
-    np.testing.assert_allclose(rgb.command_to_write_ms(stamps, received, writes),
+    np.testing.assert_allclose(bus_figures.command_to_write_ms(stamps, received, writes),
                                [5.0, 10.0, 15.0], atol=1e-6)   # the last came after every write
 
 
 def test_longest_gap_counts_from_the_window_ends():
-    assert rgb.longest_gap_ms([1.0, 1.1, 1.5, 1.6], 0.95, 1.7) == pytest.approx(400.0)
-    assert rgb.longest_gap_ms([1.0, 1.1], 0.5, 1.2) == pytest.approx(500.0)
-    assert rgb.longest_gap_ms([], 0.0, 0.25) == pytest.approx(250.0)
+    assert bus_figures.longest_gap_ms([1.0, 1.1, 1.5, 1.6], 0.95, 1.7) == pytest.approx(400.0)
+    assert bus_figures.longest_gap_ms([1.0, 1.1], 0.5, 1.2) == pytest.approx(500.0)
+    assert bus_figures.longest_gap_ms([], 0.0, 0.25) == pytest.approx(250.0)
 
 
 def _perfect_graph(rate=50.0, seconds=2.0, servos=(1, 2, 3), killed=None, late=None):
@@ -98,7 +99,7 @@ def _perfect_graph(rate=50.0, seconds=2.0, servos=(1, 2, 3), killed=None, late=N
 
 def test_graph_keys_of_a_graph_on_time():
     probe, writes = _perfect_graph()
-    keys = rgb.graph_keys(probe, writes, [1, 2, 3], 50.0, (100.0, 102.0))
+    keys = bus_figures.graph_keys(probe, writes, [1, 2, 3], 50.0, (100.0, 102.0))
     assert keys['configured_rate_hz'] == 50.0 and keys['seconds'] == 2.0
     for key in ('command_rate_hz', 'joint_states_rate_hz', 'bus_rate_hz',
                 'goal_writes_per_servo_hz', 'goal_writes_per_servo_hz_min'):
@@ -116,8 +117,8 @@ def test_graph_keys_of_a_graph_on_time():
 
 def test_graph_keys_of_a_late_cycle_and_a_killed_servo():
     probe, writes = _perfect_graph(killed=2, late=50)     # cycle 50 (t = 101 s) 5 ms late
-    keys = rgb.graph_keys(probe, writes, [1, 2, 3], 50.0, (100.6, 102.0), killed=2,
-                          kill_at=100.5)
+    keys = bus_figures.graph_keys(probe, writes, [1, 2, 3], 50.0, (100.6, 102.0), killed=2,
+                                  kill_at=100.5)
     assert keys['servos_expected'] == keys['servos_written'] == 2
     assert keys['killed_servo_id'] == 2 and keys['killed_servo_writes'] == 0
     assert keys['bus_period_ms_max'] == pytest.approx(25.0)
@@ -127,7 +128,7 @@ def test_graph_keys_of_a_late_cycle_and_a_killed_servo():
 
 
 def test_targets_follow_the_joint_maps():
-    targets = rgb.TARGETS
+    targets = robot_graph.TARGETS
     assert targets['dxl_run_bus_rate_hz'] == ('>=', 57.0)           # social_robot: 60 Hz
     assert targets['dxl_nodes_command_rate_hz'] == ('>=', 57.0)
     assert targets['maestro_nodes_bus_rate_hz'] == ('>=', 47.5)     # small_servo_robot: 50 Hz
@@ -147,18 +148,19 @@ def test_targets_follow_the_joint_maps():
 
 
 def test_failed_graph_keys_are_none_with_the_reason():
-    keys = rgb.failed_keys('dxl_nodes_servo_killed', 'no port')
+    keys = robot_graph.failed_keys('dxl_nodes_servo_killed', 'no port')
     assert keys['dxl_nodes_servo_killed_reason'] == 'no port'
     assert keys['dxl_nodes_servo_killed_configured_rate_hz'] == 60.0
     assert keys['dxl_nodes_servo_killed_kill_gap_ms_max'] is None
     assert keys['dxl_nodes_servo_killed_cpu_percent_dynamixel_driver'] is None
     with pytest.raises(GestureError, match='unknown graphs nowhere'):
-        rgb.run_robot_graph_bench(graphs=['nowhere'])
-    assert rgb.main(['--graphs', 'nowhere']) == 1
+        robot_graph.run_robot_graph_bench(graphs=['nowhere'])
+    assert robot_graph.main(['--graphs', 'nowhere']) == 1
 
 
 def test_node_commands_pass_what_the_launch_file_passes():
-    commands = rgb.node_commands(rgb.ROBOTS['maestro'], '/dev/pts/9', '/tmp/s.wav', 'm.onnx')
+    commands = robot_graph.node_commands(robot_graph.ROBOTS['maestro'], '/dev/pts/9',
+                                         '/tmp/s.wav', 'm.onnx')
     assert list(commands) == ['audio_player', 'gesture', 'retarget', 'servo_controller']
     driver = commands['servo_controller']
     files = [driver[i + 1] for i, arg in enumerate(driver) if arg == '--params-file']
@@ -201,14 +203,14 @@ def test_maestro_emulator_records_set_target_commands():
 
 @pytest.fixture(scope='module')
 def result():
-    return rgb.run_robot_graph_bench(quick=True, graphs=RUN_GRAPHS, seconds=SECONDS)
+    return robot_graph.run_robot_graph_bench(quick=True, graphs=RUN_GRAPHS, seconds=SECONDS)
 
 
 def test_short_run_gives_finite_figures_for_every_graph(result):
     assert json.loads(json.dumps(result)) == result
     for graph in RUN_GRAPHS:
         assert result[f'{graph}_reason'] is None, result[f'{graph}_reason']
-        for key in rgb.KEYS:
+        for key in bus_figures.KEYS:
             value = result[f'{graph}_{key}']
             assert isinstance(value, (int, float)) and math.isfinite(value), (graph, key)
             # a starved graph may hold the robot still through the window (motion 0)
@@ -216,14 +218,14 @@ def test_short_run_gives_finite_figures_for_every_graph(result):
                 assert value > 0, (graph, key, value)
         assert result[f'{graph}_servos_written'] == result[f'{graph}_servos_expected']
         assert isinstance(result[f'{graph}_emulator_realtime'], str)
-        for process in rgb.processes(graph):
+        for process in robot_graph.processes(graph):
             assert result[f'{graph}_cpu_percent_{process}'] >= 0.0, (graph, process)
     assert result['dxl_run_servos_expected'] == 20
     assert result['maestro_run_servos_expected'] == 7
 
 
 def test_the_killed_servo_hears_nothing_and_the_others_are_written(result):
-    assert result['dxl_nodes_servo_killed_killed_servo_id'] == rgb.KILLED_SERVO
+    assert result['dxl_nodes_servo_killed_killed_servo_id'] == robot_graph.KILLED_SERVO
     assert result['dxl_nodes_servo_killed_killed_servo_writes'] == 0
     assert result['dxl_nodes_servo_killed_servos_written'] == 19
     assert math.isfinite(result['dxl_nodes_servo_killed_kill_gap_ms_max'])

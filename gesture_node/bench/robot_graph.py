@@ -65,41 +65,36 @@ core (the graphs inherit the affinity).
 
 import argparse
 from dataclasses import dataclass
-import math
 import os
-import select
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 
-import numpy as np
-
 from gesture_node import share
 from gesture_node.bench import node_processes
 from gesture_node.bench import ros_graph
+from gesture_node.bench.bus_figures import _round
+from gesture_node.bench.bus_figures import graph_keys
+from gesture_node.bench.bus_figures import KEYS
+from gesture_node.bench.bus_figures import KILL_KEYS
+from gesture_node.bench.emulator_child import EmulatorChild
+from gesture_node.bench.emulator_child import servo_ids
 from gesture_node.bench.measure import emit_json
-from gesture_node.bench.measure import percentile
-from gesture_node.drivers import dynamixel
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map
 from gesture_node.ros import environment
 from gesture_node.ros import probes
+
 
 SECONDS = {True: 10.0, False: 120.0}     # measured per graph: quick, full
 WARMUP_S = 3.0                           # after the first joint_states
 KILL_SETTLE_S = 1.0                      # from the kill to the window
 START_TIMEOUT_S = 60.0                   # 2 cores: four processes import rclpy, onnxruntime
 STOP_TIMEOUT_S = 20.0
-EMULATOR_TIMEOUT_S = 30.0
-# The emulator stands in for hardware, which does not share the host's CPUs: its threads run
-# under SCHED_FIFO where the system permits it, above the drivers' bus threads (50).
-EMULATOR_RT_PRIORITY = 80
 KILLED_SERVO = 11                        # social_robot: right_shoulder_pitch, an XM430-W350
 RATE_FRACTION = 0.95                     # the rates' target: within 5 % of the configured rate
-CYCLE_GAP_S = 0.001                      # goal writes closer than this belong to one cycle
-MAESTRO_RANGE_US = (500.0, 2500.0)       # the emulated Maestro's channel range settings
 
 
 @dataclass(frozen=True)
@@ -130,13 +125,6 @@ GRAPHS = {
 NODES = ('audio_player', 'gesture', 'retarget')
 JITTER_TARGETS_MS = {'run': 5.0, 'nodes': 2.0}
 
-KEYS = ('configured_rate_hz', 'seconds', 'command_rate_hz', 'joint_states_rate_hz',
-        'bus_rate_hz', 'bus_jitter_ms_p99', 'bus_period_ms_p50', 'bus_period_ms_max',
-        'goal_writes_per_servo_hz', 'goal_writes_per_servo_hz_min', 'servos_expected',
-        'servos_written', 'command_to_write_ms_p50', 'command_to_write_ms_p95',
-        'motion_range_rad')
-KILL_KEYS = ('killed_servo_id', 'killed_servo_writes', 'kill_gap_ms_max')
-
 
 def _targets():
     targets = {}
@@ -153,252 +141,6 @@ def _targets():
 
 
 TARGETS = _targets()
-
-
-# -- the figures (pure functions of timestamp arrays) -----------------------------------------
-
-def rate_hz(times):
-    """Return events per second of sorted ``times`` (s): (n - 1) / span; None under 2 events."""
-    times = np.asarray(times, np.float64)
-    if times.size < 2 or not times[-1] > times[0]:
-        return None
-    return float((times.size - 1) / (times[-1] - times[0]))
-
-
-def cycle_starts(times, gap_s):
-    """Return the sorted ``times`` that come more than ``gap_s`` after the one before (+ first)."""
-    times = np.sort(np.asarray(times, np.float64))
-    if times.size == 0:
-        return times
-    return times[np.concatenate([[True], np.diff(times) > gap_s])]
-
-
-def jitter_ms(starts, rate):
-    """Return |period - 1 / ``rate``| in ms of each period between cycle ``starts`` (s)."""
-    return np.abs(np.diff(np.asarray(starts, np.float64)) - 1.0 / rate) * 1e3
-
-
-def per_servo_rates(times, ids, servo_ids, start, end):
-    """
-    Return {servo id: goal writes per second} over [start, end].
-
-    ``times`` and ``ids``: one entry per goal write a servo took. A servo with fewer than two
-    writes in the window gets 0.0.
-    """
-    times, ids = np.asarray(times, np.float64), np.asarray(ids)
-    keep = (times >= start) & (times <= end)
-    times, ids = times[keep], ids[keep]
-    return {int(i): rate_hz(np.sort(times[ids == i])) or 0.0 for i in servo_ids}
-
-
-def command_to_write_ms(stamps, received, writes):
-    """
-    Return the delays (ms) from each command's stamp to the first write at or after its receipt.
-
-    ``stamps``, ``received``: per command (s, one clock); ``writes``: sorted write times on the
-    same clock. Commands received after the last write are left out.
-    """
-    stamps, received = np.asarray(stamps, np.float64), np.asarray(received, np.float64)
-    writes = np.asarray(writes, np.float64)
-    index = np.searchsorted(writes, received, side='left')
-    keep = index < writes.size
-    return (writes[index[keep]] - stamps[keep]) * 1e3
-
-
-def longest_gap_ms(times, start, end):
-    """Return the longest pause (ms) in [start, end] between sorted ``times`` and the ends."""
-    times = np.asarray(times, np.float64)
-    inside = times[(times >= start) & (times <= end)]
-    return float(np.max(np.diff(np.concatenate([[start], inside, [end]])))) * 1e3
-
-
-def _round(value, digits=3):
-    return None if value is None or not math.isfinite(value) else round(float(value), digits)
-
-
-def graph_keys(probe_record, writes, servos, rate, window, killed=None, kill_at=None):
-    """
-    Return the figures of one graph (keys without the prefix).
-
-    ``probe_record``: (command receipts, command stamps, command positions (n x joints),
-    joint_states receipts), wall clock. ``writes``: (times, ids) of the goal writes, one entry
-    per servo, on the wall clock. ``window``: (start, end) wall clock. ``killed``: the servo
-    cut off at ``kill_at`` (wall clock), left out of the per-servo figures.
-    """
-    received, stamps, positions, states = probe_record
-    start, end = window
-    times, ids = (np.asarray(a) for a in writes)
-    keep = (received >= start) & (received <= end)
-    expected = [i for i in servos if i != killed]
-    order = np.argsort(times, kind='stable')
-    times, ids = times[order], ids[order]
-    mine = np.isin(ids, expected)
-    starts = cycle_starts(times[mine], CYCLE_GAP_S)
-    in_window = starts[(starts >= start) & (starts <= end)]
-    periods = np.diff(in_window) * 1e3
-    jitter = jitter_ms(in_window, rate)
-    servo_rates = per_servo_rates(times, ids, expected, start, end)
-    in_states = states[(states >= start) & (states <= end)]
-    delays = command_to_write_ms(stamps[keep], received[keep], starts)
-    moved = positions[keep]
-    keys = {
-        'configured_rate_hz': rate,
-        'seconds': _round(end - start, 2),
-        'command_rate_hz': _round(rate_hz(received[keep])),
-        'joint_states_rate_hz': _round(rate_hz(in_states)),
-        'bus_rate_hz': _round(rate_hz(in_window)),
-        'bus_jitter_ms_p99': _round(percentile(jitter, 99)),
-        'bus_period_ms_p50': _round(percentile(periods, 50)),
-        'bus_period_ms_max': _round(float(periods.max()) if periods.size else None),
-        'goal_writes_per_servo_hz': _round(float(np.median(list(servo_rates.values())))),
-        'goal_writes_per_servo_hz_min': _round(min(servo_rates.values())),
-        'servos_expected': len(expected),
-        'servos_written': int(np.unique(ids[(times >= start) & (times <= end)
-                                            & np.isin(ids, expected)]).size),
-        'command_to_write_ms_p50': _round(percentile(delays, 50)),
-        'command_to_write_ms_p95': _round(percentile(delays, 95)),
-        'motion_range_rad': _round(float(np.max(np.ptp(moved, axis=0)))
-                                   if moved.size else None),
-    }
-    if killed is not None:
-        keys['killed_servo_id'] = killed
-        keys['killed_servo_writes'] = int(np.count_nonzero(
-            (ids == killed) & (times >= start) & (times <= end)))
-        keys['kill_gap_ms_max'] = _round(longest_gap_ms(starts, kill_at, end))
-    return keys
-
-
-# -- the emulator, in a child process ---------------------------------------------------------
-
-_CHILD_CODE = ('import sys; from gesture_node.bench.robot_graph import serve_emulator; '
-               'sys.exit(serve_emulator(sys.argv[1:]))')
-
-
-def maestro_channels(joint_map):
-    """Return the Maestro channels of a joint map's joints, sorted."""
-    loaded = load_joint_map(joint_map)
-    return sorted(s.maestro.channel for s in loaded.joints.values() if s.maestro is not None)
-
-
-def servo_ids(robot):
-    """Return the IDs (Dynamixel) or channels (Maestro) the robot's driver writes."""
-    if robot.emulator == 'dynamixel':
-        from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
-        return [i for i, _ in servos_of_joint_map(robot.joint_map)]
-    return maestro_channels(robot.joint_map)
-
-
-def _start_emulator(kind, joint_map):
-    """Return (emulator, port, record function, kill function) of an emulator in this process."""
-    if kind == 'dynamixel':
-        from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-        from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
-        bus = DynamixelBusEmulator(model=servos_of_joint_map(joint_map))
-        bus.start()
-        return bus, bus.port, bus.goal_write_record, bus.set_no_reply
-    from gesture_node.drivers.emulators.maestro import MaestroPty
-    from gesture_node.drivers.emulators.maestro import PRODUCT_IDS
-    needed = max(maestro_channels(joint_map)) + 1
-    channels = min(n for n in PRODUCT_IDS if n >= needed)
-    pty = MaestroPty(channels=channels, min_us=MAESTRO_RANGE_US[0], max_us=MAESTRO_RANGE_US[1])
-
-    def kill(channel):
-        raise GestureError('the Maestro emulator has no per-channel fault')
-    return pty, pty.port, pty.maestro.target_write_record, kill
-
-
-def serve_emulator(argv):
-    """
-    Serve the emulator in the child process: ``KIND JOINT_MAP``; print the port, then answer.
-
-    Commands come on stdin: ``kill ID`` cuts servo ID off (answer ``killed T``, T =
-    time.monotonic()); ``dump PATH`` writes the goal writes so far to PATH (npz: times, ids;
-    answer ``dumped N``). End of input, SIGINT or SIGTERM stop it.
-    """
-    kind, joint_map = argv
-
-    def stop(signum, frame):
-        raise SystemExit(0)
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
-    with dynamixel.realtime(EMULATOR_RT_PRIORITY) as refused:
-        emulator, port, record, kill = _start_emulator(kind, joint_map)   # threads inherit it
-    try:
-        print(port, refused or f'SCHED_FIFO {EMULATOR_RT_PRIORITY}', sep='\t', flush=True)
-        for line in sys.stdin:
-            command, _, argument = line.strip().partition(' ')
-            if command == 'kill':
-                kill(int(argument))
-                print(f'killed {time.monotonic()!r}', flush=True)
-            elif command == 'dump':
-                entries = record()
-                times = [t for t, ids in entries for _ in ids]
-                ids = [i for _, ids in entries for i in ids]
-                with open(argument, 'wb') as f:
-                    np.savez(f, times=np.array(times, np.float64), ids=np.array(ids, np.int64))
-                print(f'dumped {len(times)}', flush=True)
-            else:
-                print(f'unknown command {command!r}', flush=True)
-    finally:
-        emulator.close()
-    return 0
-
-
-class EmulatorChild:
-    """The robot's emulator in a child process: ``port``, ``kill()``, ``goal_writes()``."""
-
-    def __init__(self, robot, env, folder):
-        """Start it and wait for its port; GestureError if it does not come."""
-        self.folder = folder
-        self.process = subprocess.Popen(
-            [sys.executable, '-c', _CHILD_CODE, robot.emulator, robot.joint_map], env=env,
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.port, self.realtime = self._answer(
-            f'the {robot.emulator} emulator did not start').split('\t', 1)
-
-    def _answer(self, what):
-        ready, _, _ = select.select([self.process.stdout], [], [], EMULATOR_TIMEOUT_S)
-        line = self.process.stdout.readline().strip() if ready else ''
-        if not line:
-            self.process.kill()
-            self.process.wait()
-            err = self.process.stderr.read().strip().splitlines()
-            raise GestureError(f'{what}: {err[-1] if err else "no answer"}')
-        return line
-
-    def _ask(self, command):
-        try:
-            self.process.stdin.write(command + '\n')
-            self.process.stdin.flush()
-        except OSError as e:       # it died: the pipe is broken
-            raise GestureError(f'the emulator process is gone ({e})') from None
-        return self._answer(f'the emulator did not answer {command!r}')
-
-    def kill(self, servo_id):
-        """Cut servo ``servo_id`` off the bus; return the time.monotonic() of the cut."""
-        return float(self._ask(f'kill {int(servo_id)}').split()[1])
-
-    def goal_writes(self):
-        """Return (times on time.monotonic(), ids) of every goal write so far, one per servo."""
-        path = os.path.join(self.folder, 'goal_writes.npz')
-        self._ask(f'dump {path}')
-        with np.load(path) as data:
-            return data['times'], data['ids']
-
-    def close(self):
-        """Stop the child (end of input, then SIGTERM, then SIGKILL)."""
-        if self.process.poll() is None:
-            try:
-                self.process.stdin.close()
-            except OSError:
-                pass
-            try:
-                self.process.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                ros_graph._stop(self.process, signal.SIGTERM, 5.0)
-        for stream in (self.process.stdout, self.process.stderr, self.process.stdin):
-            if not stream.closed:
-                stream.close()
 
 
 # -- one graph --------------------------------------------------------------------------------
