@@ -22,9 +22,10 @@ import time
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig, realtime
+from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_tables import ERROR_OVERLOAD
+from gesture_node.drivers.realtime import realtime
 from gesture_node.drivers.servo_drivers import CycleThread
 from gesture_node.errors import GestureError
 

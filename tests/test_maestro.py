@@ -24,8 +24,8 @@ import serial
 import usb.core
 import usb.util
 
-from gesture_node.drivers.emulators.maestro import (EmulatedMaestro, MaestroPty, MaestroUsbBackend,
-                                                    SERIAL_OVERRUN)
+from gesture_node.drivers.emulators.maestro import EmulatedMaestro, MaestroPty, SERIAL_OVERRUN
+from gesture_node.drivers.emulators.maestro_usb import MaestroUsbBackend
 from gesture_node.drivers.maestro import (crc7, decode_errors, MaestroChannel, MaestroSerial,
                                           MaestroUsb)
 from gesture_node.errors import GestureError

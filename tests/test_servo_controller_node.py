@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 
 from gesture_node.drivers.emulators.maestro import EmulatedMaestro
 from gesture_node.drivers.emulators.maestro import MaestroPty
-from gesture_node.drivers.emulators.maestro import MaestroUsbBackend
+from gesture_node.drivers.emulators.maestro_usb import MaestroUsbBackend
 from gesture_node.drivers.servo_drivers import ERROR, MaestroDriver, OK
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map

@@ -27,7 +27,6 @@ Joint angles are radians in the robot's joint frame; the servo angle is
 ``offset_rad + direction * joint`` and 2048 ticks is servo angle 0 (4096 ticks per turn).
 """
 
-import contextlib
 from dataclasses import dataclass, replace
 import math
 import os
@@ -203,29 +202,6 @@ def _reason(exc):
     if isinstance(errno, int) and errno > 0:
         return os.strerror(errno).lower()
     return text
-
-
-@contextlib.contextmanager
-def realtime(priority):
-    """
-    Run the calling thread under SCHED_FIFO `priority` (None: leave it alone).
-
-    Yields None, or the reason why the system refused (no CAP_SYS_NICE, not Linux), and
-    restores the previous policy afterwards. Processes started inside inherit the policy.
-    """
-    if priority is None:
-        yield None
-        return
-    try:
-        previous = os.sched_getscheduler(0), os.sched_getparam(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-    except (AttributeError, OSError) as exc:
-        yield f'realtime priority {priority} refused: {exc}'
-        return
-    try:
-        yield None
-    finally:
-        os.sched_setscheduler(0, previous[0], previous[1])
 
 
 def _s16(data, i):

@@ -48,8 +48,8 @@ from gesture_node.drivers.emulators import dynamixel_bus
 from gesture_node.drivers.emulators import dynamixel_process
 from gesture_node.drivers.emulators.maestro import EmulatedMaestro
 from gesture_node.drivers.emulators.maestro import MaestroPty
-from gesture_node.drivers.emulators.maestro import MaestroUsbBackend
 from gesture_node.drivers.emulators.maestro import PRODUCT_IDS
+from gesture_node.drivers.emulators.maestro_usb import MaestroUsbBackend
 from gesture_node.errors import GestureError
 
 # Backend calls the emulator process answers; results that are devices or handles are sent as

@@ -35,8 +35,9 @@ import time
 
 import numpy as np
 
-from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig, realtime
+from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
 from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial, MaestroUsb
+from gesture_node.drivers.realtime import realtime
 from gesture_node.errors import GestureError
 from gesture_node.robot.safety import JointLimits, SafetyFilter, Watchdog
 
