@@ -15,9 +15,9 @@
 """
 One BLAS/OpenMP thread for the node processes, chosen before numpy loads.
 
-The nodes do many small matrix products (MFCC, resampling, retargeting). A multi-threaded
-OpenBLAS keeps a worker spinning after each of them: microphone + gesture cost 98 % of a core
-that way against about 25 % with one thread. OpenBLAS, MKL and OpenMP read their thread count
+The nodes do many small matrix products (MFCC, resampling, retargeting), and a multi-threaded
+OpenBLAS keeps a worker spinning after each of them (the CPU figures are in the README).
+OpenBLAS, MKL and OpenMP read their thread count
 once, when the library loads, so the variables are set before the first ``import numpy``:
 ``gesture_node/ros/nodes/__init__.py`` calls :func:`limit_blas_threads` before anything else, and
 every node executable (``ros2 run gesture_node NAME``, the console scripts) passes through it

@@ -34,7 +34,7 @@ from gesture_node.errors import GestureError
 # name -> (module, one-line help[, options function, main function]), or
 # name -> {sub-name: (module, help)} for command groups.
 COMMANDS = {
-    'generate': ('gesture_node.generate', 'speech audio -> gesture sequence (.npz)'),
+    'generate': ('gesture_node.stream.generate', 'speech audio -> gesture sequence (.npz)'),
     'render': ('gesture_node.render.video',
                'gesture sequence -> video of the character (and robot)'),
     'demo': ('gesture_node.demo', 'speak a sentence, generate gestures, render out/demo.mp4'),

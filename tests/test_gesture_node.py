@@ -40,7 +40,6 @@ from visualization_msgs.msg import MarkerArray
 
 from conftest import shared_file
 from gesture_node import frames
-from gesture_node import generate
 from gesture_node import skeleton
 from gesture_node.audio import features
 from gesture_node.audio import io
@@ -48,6 +47,7 @@ from gesture_node.errors import GestureError
 from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.nodes.gesture import GestureNode
+from gesture_node.stream import generate
 from model_fixtures import tiny_model  # noqa: F401
 
 T0 = 1000.0          # audio time of the first row (far in the past of the system clock)

@@ -21,12 +21,12 @@ import pytest
 
 from conftest import shared_file
 from gesture_node import frames
-from gesture_node import generate
 from gesture_node import skeleton
 from gesture_node.audio import features
 from gesture_node.audio import io
 from gesture_node.errors import GestureError
 from gesture_node.model import runtime
+from gesture_node.stream import generate
 from gesture_node.stream import streamer
 from gesture_node.stream.gesture_stream import GestureStream, smoothstep
 from model_fixtures import tiny_model  # noqa: F401

@@ -20,7 +20,7 @@ executables ``ros2 run gesture_node NAME`` runs), with config/microphone.yaml an
 config/gesture.yaml as params files, on a free ROS domain. The microphone captures the monitor
 of a private PulseAudio null sink into which speech is played in a loop
 (ros_graph.PrivatePulseAudio); a probe in this process (ros.probes.Probe) notes when each
-gesture frame arrives. So unlike graph_bench, which runs the nodes in one ``gesture run``
+gesture frame arrives. So unlike ros_graph, which runs the nodes in one ``gesture run``
 process, this measures what each node costs by itself, started the way users start it: the
 BLAS thread rule (gesture_node.blas_threads) included.
 
@@ -28,7 +28,7 @@ Keys (``node_`` prefix): ``cpu_percent_<node>`` = utime + stime of its process o
 measuring window per wall second (% of one core), ``cpu_percent_sum``; latency = arrival -
 stamp of gesture/body frames in the window (p50/p95/p99/max, ms), ``lookahead_ms`` (the
 algorithmic part, from the gesture node's diagnostics), ``latency_beyond_lookahead_ms_p95``
-(target <= 100 ms, as graph_bench's), ``frames_expected`` and ``dropped_frames`` (15 Hz slots
+(target <= 100 ms, as in ros_graph), ``frames_expected`` and ``dropped_frames`` (15 Hz slots
 missing on any of the three gesture topics). Quick: 20 s measured; full: 10 minutes.
 """
 

@@ -15,25 +15,18 @@
 """
 How far a video's sound is behind its picture, judged from the jaw and the speech loudness.
 
-Picture and sound can be out of step even when every timestamp in the file is right: the
-streams were cut or muxed apart before the file was made. ``oliver_half.mp4`` is such a file.
-Its container is clean (both streams start at 0, standard edit lists, constant 30 fps, the
-decoded frames are the ffmpeg frames at their pts), yet at 4.33-4.47 s the lips are pressed
-shut while the sound has its loudest open vowel (4.40 s), open-mouth frames are 13.5 dB
-*quieter* than closed-mouth ones (GRID: 7-24 dB louder), and jawOpen goes with the loudness at
-r = -0.39 at lag 0 but +0.35 with the sound taken 0.42 s later.
+Picture and sound can be out of step even when every timestamp in the file is right (the
+streams were cut or muxed apart before the file was made), so no container setting shows it;
+the jaw and the loudness do (an example and its figures are in the README).
 
 :func:`lag_curve` slides the loudness (RMS in 1/15 s, dB) against the per-video-frame jawOpen
 over lags of +-:data:`MAX_LAG_S` in :data:`STEP_S` steps, on the frames that stay inside the
 audio at every lag. :func:`estimate` reports the lag of the highest r, r there and at lag 0,
 and flags the video *out of step* when at least :data:`MIN_SECONDS` of jaw track give r at lag
-0 of at most :data:`MAX_R_AT_ZERO` and the best lag is :data:`MIN_GAIN` better: speech in step
-with its picture does not do that (GRID videos, 7 s windows of the ten strung together: 2 %
-flagged, 15 s windows: none; the same with the sound 0.4 s late: 31 % and 16 %, 0.6 s late:
-52 % and 87 %). It is a warning, not a correction: the lag of the peak is only a hint (speech
-is rhythmic and the jaw opens ahead of a phrase, so the curve has side peaks; on those GRID
-windows the peak was within 50 ms of a known delay only about half the time). The user checks
-the ``--preview`` and passes ``gesture annotate --av-offset SECONDS``.
+0 of at most :data:`MAX_R_AT_ZERO` and the best lag is :data:`MIN_GAIN` better, which speech in
+step with its picture rarely does. It is a warning, not a correction: the lag of the peak is
+only a hint (speech is rhythmic and the jaw opens ahead of a phrase, so the curve has side
+peaks). The user checks the ``--preview`` and passes ``gesture annotate --av-offset SECONDS``.
 """
 
 from dataclasses import dataclass

@@ -20,8 +20,8 @@ decodes and queues the block; inference runs in its own MutuallyExclusiveCallbac
 by a guard condition), so in a multi-threaded executor (``gesture run``'s one-process graph) a
 slow network run never makes the best-effort subscription drop messages. ``main`` spins a
 SingleThreadedExecutor: a network run takes a few ms, the subscription's depth of MFCC_DEPTH
-blocks covers seconds of it, and rclpy's MultiThreadedExecutor cost a fifth more CPU (its wait
-loop and thread hand-offs; node_bench: 16.5 % -> 13 % of a core). Every frame is published
+blocks covers seconds of it, and rclpy's MultiThreadedExecutor costs more CPU in its wait loop
+and thread hand-offs (figures in the README). Every frame is published
 with the audio time it belongs to (the block's first-row stamp + k/15 s), never now().
 gesture/markers shows each frame in RViz when the node clock reaches its stamp (scheduled
 frames are computed ahead of time). Diagnostics (1 Hz): frame rate, latency (publish time -

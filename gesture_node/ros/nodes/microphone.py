@@ -34,7 +34,7 @@ is back.
 Cost: the node wakes once per capture block (20 ms) and rclpy's executor is most of what a wake
 costs, so it spins a SingleThreadedExecutor (one callback group: threads would only add
 hand-offs) and refreshes the diagnostics values REPORT_S apart, or at once when the state
-changes. About 8 % of one core (node_bench), half of it the executor.
+changes (its CPU share is a node benchmark figure in the README).
 """
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
