@@ -92,7 +92,7 @@ def test_maestro_command_port_process_serves_until_sigint(emulators):
     """The pty path works with MaestroSerial; Ctrl-C ends the process cleanly."""
     emulator = emulators('maestro', '--channels', '6')
     with MaestroSerial(emulator.path, [MaestroChannel('pan', 0)]) as maestro:
-        maestro.write_goals({'pan': 0.0})
+        maestro.write_goals({'pan': 1500.0})
         assert maestro.read_pulse_widths() == {'pan': 1500.0}
     assert emulator.stop(signal.SIGINT) == (0, '')
 
@@ -104,7 +104,7 @@ def test_maestro_usb_process_reaches_real_pyusb(emulators):
     device = usb.core.find(idVendor=0x1FFB, backend=backend)
     assert device.idProduct == 0x008A and device.serial_number == '00424242'
     maestro = MaestroUsb([MaestroChannel('wrist', 11)], backend=backend).open()
-    maestro.write_goals({'wrist': 0.0})
+    maestro.write_goals({'wrist': 1500.0})
     assert maestro.read_pulse_widths() == {'wrist': 1500.0}
     assert maestro.get_errors() == []
     assert emulator.stop() == (0, '')
@@ -122,7 +122,7 @@ def test_servo_controller_drives_the_usb_emulator_process(ros_context, emulators
         usb=True, usb_emulator=emulator.path, watchdog_s=10.0))
     probe = probe_node(ros_context)
     commands = probe.create_publisher(JointState, 'joint_commands', 10)
-    check = MaestroUsb([MaestroChannel('jaw', 2, neutral_us=0.0, rad_per_us=1.0)],
+    check = MaestroUsb([MaestroChannel('jaw', 2)],
                        backend=RemoteUsbBackend(emulator.path)).open()
     wanted = node.driver.bindings['jaw'].pulse_us(0.3)
     with spinning(ros_context, node, probe):

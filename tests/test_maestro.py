@@ -30,8 +30,6 @@ from gesture_node.drivers.maestro import (crc7, decode_errors, MaestroChannel, M
                                           MaestroUsb)
 from gesture_node.errors import GestureError
 
-RAD_PER_US = math.pi / 2 / 1000.0
-
 
 class Clock:
     """A clock the test moves by hand."""
@@ -45,7 +43,7 @@ class Clock:
 
 def channels():
     return [MaestroChannel('head_pan', 0),
-            MaestroChannel('jaw', 2, min_us=1200.0, max_us=1800.0, direction=-1)]
+            MaestroChannel('jaw', 2, min_us=1200.0, max_us=1800.0)]
 
 
 @pytest.fixture
@@ -148,37 +146,20 @@ def test_acceleration_ramps_up_and_slows_down_onto_the_target():
     assert abs(len(steps) - 2 * math.sqrt(4000 / 2)) <= 3               # t = 2 sqrt(d / a)
 
 
-# -- channel mapping --
+# -- channel range --
 
-def test_channel_maps_rad_to_us_and_back():
+def test_channel_clamps_pulse_widths_to_its_range():
     jaw = channels()[1]
-    assert jaw.to_us(0.0) == 1500.0
-    assert jaw.to_us(0.1) == pytest.approx(1500.0 - 0.1 / RAD_PER_US)
-    assert jaw.to_rad(jaw.to_us(-0.2)) == pytest.approx(-0.2)
-    assert jaw.to_us(10.0) == 1200.0 and jaw.to_us(-10.0) == 1800.0
-    assert jaw.rad_range == pytest.approx((-300 * RAD_PER_US, 300 * RAD_PER_US))
-
-
-def test_channel_from_rad_range_and_config():
-    lid = MaestroChannel.from_rad_range('eyelid', 3, 1100.0, 1900.0, 0.8, -0.4)
-    assert lid.direction == -1
-    assert lid.to_us(0.8) == pytest.approx(1100.0)
-    assert lid.to_us(-0.4) == pytest.approx(1900.0)
-    assert MaestroChannel.from_config({'name': 'eyelid', 'channel': 3, 'min_us': 1100.0,
-                                       'max_us': 1900.0, 'rad_at_min_us': 0.8,
-                                       'rad_at_max_us': -0.4}) == lid
-    assert MaestroChannel.from_config({'name': 'pan', 'channel': 1}).neutral_us == 1500.0
-    with pytest.raises(GestureError, match='unknown'):
-        MaestroChannel.from_config({'name': 'pan', 'channel': 1, 'gain': 2})
+    assert jaw.to_target(1500.0) == 6000
+    assert jaw.to_target(1436.25) == 5745
+    assert jaw.to_target(10.0) == 4 * 1200 and jaw.to_target(1e9) == 4 * 1800
 
 
 @pytest.mark.parametrize('kwargs, message', [
     ({'channel': 24}, 'channel must be an integer 0..23'),
     ({'min_us': 2000.0, 'max_us': 1000.0}, 'min_us < max_us'),
     ({'max_us': 5000.0}, 'max_us <= 4095.75'),
-    ({'rad_per_us': -1.0}, 'rad_per_us must be positive'),
-    ({'direction': 2}, 'direction must be 1 or -1'),
-    ({'neutral_us': math.nan}, 'finite numbers'),
+    ({'min_us': math.nan}, 'finite numbers'),
 ])
 def test_channel_refuses_bad_settings(kwargs, message):
     with pytest.raises(GestureError, match=message):
@@ -186,29 +167,24 @@ def test_channel_refuses_bad_settings(kwargs, message):
 
 
 @settings(max_examples=50, deadline=None)
-@given(low=st.floats(100.0, 3000.0), width=st.floats(0.25, 1000.0),
-       neutral=st.floats(100.0, 4000.0), rad_per_us=st.floats(1e-5, 1e-1),
-       direction=st.sampled_from([1, -1]), rad=st.floats(-1e6, 1e6))
-def test_targets_never_leave_the_channel_range(low, width, neutral, rad_per_us, direction,
-                                               rad):
-    channel = MaestroChannel('j', 0, low, low + width, neutral, rad_per_us, direction)
-    assert low <= channel.to_us(rad) <= low + width
-    assert low * 4 <= channel.to_target(rad) <= (low + width) * 4
+@given(low=st.floats(100.0, 3000.0), width=st.floats(0.25, 1000.0), us=st.floats(-1e6, 1e6))
+def test_targets_never_leave_the_channel_range(low, width, us):
+    channel = MaestroChannel('j', 0, low, low + width)
+    assert low * 4 <= channel.to_target(us) <= (low + width) * 4
 
 
 # -- MaestroSerial: real pyserial on the pty emulator --
 
 def test_serial_goals_positions_and_relax_on_close(pty):
     with MaestroSerial(pty.port, channels()) as maestro:
-        commanded = maestro.write_goals({'head_pan': 0.0, 'jaw': 0.1})
+        commanded = maestro.write_goals({'head_pan': 1500.0, 'jaw': 1436.25})
         pty.drain()
         assert bytes([0x84, 0x00, 0x70, 0x2E]) in pty.received      # the guide's bytes
         assert pty.maestro.target[0] == 6000
-        assert pty.maestro.target[2] == round(4 * (1500 - 0.1 / RAD_PER_US))
-        positions = maestro.read_positions()
-        assert positions['head_pan'] == pytest.approx(0.0)
-        assert positions['jaw'] == pytest.approx(0.1, abs=0.25 * RAD_PER_US)
-        assert commanded['jaw'] == pytest.approx(positions['jaw'])
+        assert pty.maestro.target[2] == 5745
+        widths = maestro.read_pulse_widths()
+        assert widths == {'head_pan': 1500.0, 'jaw': 1436.25}
+        assert commanded['jaw'] == widths['jaw']
         assert maestro.get_errors() == []
     pty.drain()
     assert pty.maestro.target[0] == 0 and pty.maestro.target[2] == 0   # relaxed
@@ -220,29 +196,29 @@ def test_serial_goals_are_clamped_to_the_channel_range(pty):
         commanded = maestro.write_goals({'jaw': 10.0})
         pty.drain()
         assert pty.maestro.target[2] == 4 * 1200
-        assert commanded['jaw'] == pytest.approx(300 * RAD_PER_US)
-        maestro.write_goals({'jaw': -10.0})
+        assert commanded['jaw'] == 1200.0
+        maestro.write_goals({'jaw': 1e9})
         pty.drain()
         assert pty.maestro.target[2] == 4 * 1800
         with pytest.raises(GestureError, match="no Maestro channel named 'nose'"):
-            maestro.write_goals({'nose': 0.0})
-        with pytest.raises(GestureError, match='finite angle'):
+            maestro.write_goals({'nose': 1500.0})
+        with pytest.raises(GestureError, match='finite pulse width'):
             maestro.write_goals({'jaw': math.nan})
 
 
 def test_serial_speed_and_acceleration_limit_motion(pty):
     with MaestroSerial(pty.port, channels()) as maestro:
-        maestro.write_goals({'head_pan': -500 * RAD_PER_US})               # 1000 us, jumps
-        maestro.set_speed({'head_pan': 140 * 25.0 * RAD_PER_US})          # 140 units
+        maestro.write_goals({'head_pan': 1000.0})                          # jumps
+        maestro.set_speed({'head_pan': 140 * 25.0})                        # 140 units
         pty.drain()
         assert pty.maestro.speed[0] == 140
-        maestro.write_goals({'head_pan': -150 * RAD_PER_US})               # 1350 us: 100 ms
+        maestro.write_goals({'head_pan': 1350.0})                          # 100 ms
         assert maestro.is_moving()
         assert 1000.0 <= maestro.read_pulse_widths()['head_pan'] < 1350.0
         time.sleep(0.3)
         assert not maestro.is_moving()
         assert maestro.read_pulse_widths()['head_pan'] == 1350.0
-        maestro.set_acceleration(4 * 312.5 * RAD_PER_US)                   # all channels
+        maestro.set_acceleration(4 * 312.5)                                # all channels
         pty.drain()
         assert pty.maestro.acceleration[0] == pty.maestro.acceleration[2] == 4
         maestro.set_acceleration({'jaw': 1e9})
@@ -258,22 +234,21 @@ def test_serial_speed_and_acceleration_limit_motion(pty):
 
 def test_serial_errors_on_malformed_bytes_are_decoded_and_cleared(pty):
     with MaestroSerial(pty.port, channels()) as maestro:
-        maestro.write_goals({'head_pan': 0.0})
+        maestro.write_goals({'head_pan': 1500.0})
         with serial.Serial(pty.port, timeout=0.1) as raw:
             raw.write(bytes([0x84, 0x00, 0x70, 0x87, 0x00, 0x00, 0x00]))
         assert maestro.get_errors() == ['serial_protocol']
         assert maestro.get_errors() == []
         assert maestro.read_pulse_widths()['head_pan'] == 0.0     # the error turned it off
-        assert math.isnan(maestro.read_positions()['head_pan'])
 
 
 def test_serial_pololu_protocol_with_crc():
     with MaestroPty(crc=True, home_us=None) as crc_pty:
         with MaestroSerial(crc_pty.port, channels(), device_number=12, crc=True) as maestro:
-            maestro.write_goals({'head_pan': 0.0})
+            maestro.write_goals({'head_pan': 1500.0})
             crc_pty.drain()
             assert crc_pty.maestro.target[0] == 6000
-            assert maestro.read_positions()['head_pan'] == pytest.approx(0.0)
+            assert maestro.read_pulse_widths()['head_pan'] == 1500.0
             with serial.Serial(crc_pty.port, timeout=0.1) as raw:
                 raw.write(bytes([0x84, 0x00, 0x58, 0x36, 0x00]))    # 7000 with a bad CRC
             assert maestro.get_errors() == ['serial_crc']
@@ -302,24 +277,24 @@ def test_serial_silent_device(pty):
     with MaestroSerial(pty.port, channels()) as maestro:
         pty.no_reply = True
         with pytest.raises(GestureError, match='no reply .* to Get Position'):
-            maestro.read_positions()
+            maestro.read_pulse_widths()
         assert maestro.connected
         pty.no_reply = False
 
 
 def test_serial_disconnect_mid_run(pty):
     maestro = MaestroSerial(pty.port, channels()).open()
-    maestro.write_goals({'head_pan': 0.2})
+    maestro.write_goals({'head_pan': 1600.0})
     pty.disconnect()
     with pytest.raises(GestureError, match=f'Maestro on {pty.port} disconnected'):
-        maestro.write_goals({'head_pan': 0.3})
+        maestro.write_goals({'head_pan': 1700.0})
     assert not maestro.connected
     assert 'disconnected' in maestro.diagnostics()['last_error']
     with pytest.raises(GestureError, match='is disconnected'):
-        maestro.read_positions()
+        maestro.read_pulse_widths()
     maestro.close()                                       # nothing left to relax: quiet
     with pytest.raises(GestureError, match='is not open'):
-        maestro.write_goals({'head_pan': 0.0})
+        maestro.write_goals({'head_pan': 1500.0})
 
 
 def test_driver_refuses_bad_channel_lists():
@@ -358,29 +333,29 @@ def test_usb_goals_limits_positions_errors_and_relax():
     backend = MaestroUsbBackend(emulated)
     with MaestroUsb(channels(), backend=backend) as maestro:
         assert maestro.describe() == 'Micro Maestro 6 00012345 on USB'
-        maestro.write_goals({'head_pan': 0.3, 'jaw': 10.0})
-        assert emulated.target[0] == round(4 * (1500 + 0.3 / RAD_PER_US))
+        maestro.write_goals({'head_pan': 1691.0, 'jaw': 10.0})
+        assert emulated.target[0] == 4 * 1691
         assert emulated.target[2] == 4 * 1200
-        assert maestro.read_positions()['head_pan'] == pytest.approx(0.3, abs=RAD_PER_US)
-        maestro.set_speed({'head_pan': 140 * 25.0 * RAD_PER_US})
-        maestro.set_acceleration({'jaw': 4 * 312.5 * RAD_PER_US})
+        assert maestro.read_pulse_widths()['head_pan'] == 1691.0
+        maestro.set_speed({'head_pan': 140 * 25.0})
+        maestro.set_acceleration({'jaw': 4 * 312.5})
         assert emulated.speed[0] == 140 and emulated.acceleration[2] == 4
-        maestro.write_goals({'head_pan': 0.0})
+        maestro.write_goals({'head_pan': 1500.0})
         assert maestro.is_moving()
         time.sleep(0.3)
         assert not maestro.is_moving()
         emulated.flag_error(SERIAL_OVERRUN)
         assert maestro.get_errors() == ['serial_overrun']
         assert maestro.get_errors() == []
-        maestro.write_goals({'head_pan': 0.0})
+        maestro.write_goals({'head_pan': 1500.0})
     assert emulated.target[0] == emulated.target[2] == 0
 
 
 def test_usb_mini_maestro_reads_servo_settings():
     emulated = EmulatedMaestro(channels=12, serial_number='00000012')
     with MaestroUsb([MaestroChannel('wrist', 11)], backend=MaestroUsbBackend(emulated)) as m:
-        m.write_goals({'wrist': 0.1})
-        assert m.read_positions()['wrist'] == pytest.approx(0.1, abs=RAD_PER_US)
+        m.write_goals({'wrist': 1564.0})
+        assert m.read_pulse_widths()['wrist'] == 1564.0
         assert m.describe().startswith('Mini Maestro 12')
 
 
@@ -395,7 +370,7 @@ def test_usb_maestro_not_found():
     with pytest.raises(GestureError, match='2 Maestros on USB .* choose one'):
         MaestroUsb(channels(), backend=backend).open()
     with MaestroUsb(channels(), serial_number='00000002', backend=backend) as maestro:
-        maestro.write_goals({'head_pan': 0.0})
+        maestro.write_goals({'head_pan': 1500.0})
     assert backend.maestros[1].target[0] == 0
     with pytest.raises(GestureError, match="'wrist' is 7, but a Micro Maestro 6 has channels "
                                            '0..5'):
@@ -409,12 +384,12 @@ def test_usb_unplug_and_silence_mid_run():
     maestro = MaestroUsb(channels(), backend=backend).open()
     backend.no_reply = True
     with pytest.raises(GestureError, match='did not answer set target within 500 ms'):
-        maestro.write_goals({'head_pan': 0.0})
+        maestro.write_goals({'head_pan': 1500.0})
     backend.no_reply = False
-    maestro.write_goals({'head_pan': 0.0})
+    maestro.write_goals({'head_pan': 1500.0})
     backend.unplug()
     with pytest.raises(GestureError, match='00012345 on USB disconnected: .*No such device'):
-        maestro.read_positions()
+        maestro.read_pulse_widths()
     assert maestro.diagnostics()['connected'] == 'false'
     maestro.close()
     assert emulated.target[0] == 6000        # unplugged: nothing could relax it

@@ -15,8 +15,9 @@
 """
 Pololu Maestro hobby-servo controller: the ROS-free driver core.
 
-Joint goals in radians become pulse widths through a MaestroChannel (clamped to the channel's
-range, never outside), and reach the Maestro one of two ways that share one interface:
+Goals are pulse widths (the joint map's MaestroBinding turns joint positions into them),
+clamped to each MaestroChannel's range, and reach the Maestro one of two ways that share one
+interface:
 
 * MaestroSerial: the compact or Pololu serial protocol (optionally with CRC-7) on the Maestro's
   Command Port (/dev/ttyACM0 over USB, or its TTL serial pins), via pyserial;
@@ -25,7 +26,7 @@ range, never outside), and reach the Maestro one of two ways that share one inte
 Units, from the Pololu Maestro User's Guide (0J40) and Pololu's USB SDK (Maestro/protocol.h):
 targets and positions in quarter-microseconds (0 = no pulses, the servo goes limp); speed limit
 in 0.25 us / 10 ms; acceleration limit in 0.25 us / 10 ms / 80 ms (0..255); 0 = unlimited.
-The rad/s conversions assume the default 20 ms servo period (a Mini Maestro set to another
+The us/s conversions assume the default 20 ms servo period (a Mini Maestro set to another
 period scales speed and acceleration units with it).
 """
 
@@ -97,20 +98,17 @@ def decode_errors(bits):
 @dataclasses.dataclass(frozen=True)
 class MaestroChannel:
     """
-    One servo on a Maestro channel: its pulse-width range and the rad <-> us mapping.
+    One servo on a Maestro channel and the pulse widths (us) it may be sent.
 
-    us = neutral_us + direction * rad / rad_per_us, clamped to [min_us, max_us]. neutral_us is
-    the pulse width at 0 rad (it may lie outside the range when the joint's range excludes 0).
-    The default suits a standard hobby servo: about 90 degrees over 1000..2000 us.
+    The driver commands pulse widths; the joint angle <-> pulse mapping is the joint map's
+    (:class:`gesture_node.robot.joint_map.MaestroBinding`). The default range suits a standard
+    hobby servo.
     """
 
     name: str
     channel: int
     min_us: float = 1000.0
     max_us: float = 2000.0
-    neutral_us: float = 1500.0
-    rad_per_us: float = math.pi / 2 / 1000.0
-    direction: int = 1
 
     def __post_init__(self):
         """Refuse a channel that could command a wrong or impossible pulse."""
@@ -122,75 +120,23 @@ class MaestroChannel:
                 or not 0 <= self.channel < 24:
             raise GestureError(f'{where}: channel must be an integer 0..23, not '
                                f'{self.channel!r}')
-        numbers = (self.min_us, self.max_us, self.neutral_us, self.rad_per_us)
+        numbers = (self.min_us, self.max_us)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in numbers):
-            raise GestureError(f'{where}: min_us, max_us, neutral_us and rad_per_us must be '
-                               f'finite numbers')
+            raise GestureError(f'{where}: min_us and max_us must be finite numbers')
         if not 0 < self.min_us or not self.max_us <= MAX_TARGET / 4 \
                 or not self.max_us - self.min_us >= 0.25:
             raise GestureError(f'{where}: need 0 < min_us < max_us <= {MAX_TARGET / 4} us '
                                f'(got {self.min_us}..{self.max_us})')
-        if self.rad_per_us <= 0:
-            raise GestureError(f'{where}: rad_per_us must be positive, not {self.rad_per_us}')
-        if self.direction not in (1, -1):
-            raise GestureError(f'{where}: direction must be 1 or -1, not {self.direction!r}')
 
-    @classmethod
-    def from_rad_range(cls, name, channel, min_us, max_us, rad_at_min_us, rad_at_max_us):
-        """Make a channel whose angle goes linearly from rad_at_min_us to rad_at_max_us."""
-        span = float(rad_at_max_us) - float(rad_at_min_us)
-        if not math.isfinite(span) or span == 0 or not max_us > min_us:
-            raise GestureError(f'Maestro channel {name!r}: need min_us < max_us and two '
-                               f'different finite angles (got {rad_at_min_us}, {rad_at_max_us})')
-        rad_per_us = abs(span) / (max_us - min_us)
-        direction = 1 if span > 0 else -1
-        neutral_us = min_us - direction * float(rad_at_min_us) / rad_per_us
-        return cls(name, channel, min_us, max_us, neutral_us, rad_per_us, direction)
-
-    @classmethod
-    def from_config(cls, entry):
-        """Make a channel from a config mapping: rad_per_us or rad_at_min_us/rad_at_max_us."""
-        if not isinstance(entry, dict):
-            raise GestureError(f'a Maestro channel entry must be a mapping, not {entry!r}')
-        entry = dict(entry)
-        if 'rad_at_min_us' in entry or 'rad_at_max_us' in entry:
-            keys = {'name', 'channel', 'min_us', 'max_us', 'rad_at_min_us', 'rad_at_max_us'}
-            if set(entry) != keys:
-                raise GestureError(f'Maestro channel {entry.get("name")!r}: a rad-range entry '
-                                   f'needs exactly {sorted(keys)}, got {sorted(entry)}')
-            return cls.from_rad_range(**entry)
-        fields = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(entry) - fields
-        if unknown or not {'name', 'channel'} <= set(entry):
-            raise GestureError(f'Maestro channel {entry.get("name")!r}: needs name and channel, '
-                               f'may have {sorted(fields - {"name", "channel"})}; '
-                               f'unknown {sorted(unknown)}')
-        return cls(**entry)
-
-    @property
-    def rad_range(self):
-        """(lowest, highest) angle in rad that the pulse range allows."""
-        ends = (self.to_rad(self.min_us), self.to_rad(self.max_us))
-        return min(ends), max(ends)
-
-    def to_us(self, rad):
-        """Pulse width in us for an angle, clamped to [min_us, max_us]."""
-        us = self.neutral_us + self.direction * rad / self.rad_per_us
-        return min(max(us, self.min_us), self.max_us)
-
-    def to_target(self, rad):
-        """Maestro target in quarter-us for an angle, never outside [min_us, max_us]."""
-        target = round(self.to_us(rad) * 4)
+    def to_target(self, us):
+        """Maestro target in quarter-us for a pulse width, never outside [min_us, max_us]."""
+        target = round(min(max(us, self.min_us), self.max_us) * 4)
         return min(max(target, math.ceil(self.min_us * 4)), math.floor(self.max_us * 4))
-
-    def to_rad(self, us):
-        """Angle in rad of a pulse width in us."""
-        return self.direction * (us - self.neutral_us) * self.rad_per_us
 
 
 class Maestro:
     """
-    What both transports share: rad <-> pulse mapping, unit conversion, relax on close.
+    What both transports share: pulse ranges, unit conversion, relax on close.
 
     Subclasses supply the transport: _open, _close, _set_targets, _set_speed,
     _set_acceleration, _positions, _moving and _error_bits.
@@ -247,22 +193,22 @@ class Maestro:
                 raise
 
     def write_goals(self, goals):
-        """Send {name: rad} as targets (clamped to each range); return the rad commanded."""
+        """Send {name: us} as targets (clamped to each range); return the us commanded."""
         targets = {}
-        for name, rad in goals.items():
+        for name, us in goals.items():
             channel = self._channel(name)
             try:
-                rad = float(rad)
+                us = float(us)
             except (TypeError, ValueError):
-                raise GestureError(f'Maestro goal for {name!r} is not a number: {rad!r}') \
+                raise GestureError(f'Maestro goal for {name!r} is not a number: {us!r}') \
                     from None
-            if not math.isfinite(rad):
-                raise GestureError(f'Maestro goal for {name!r} is {rad}; need a finite angle')
-            targets[channel.channel] = channel.to_target(rad)
+            if not math.isfinite(us):
+                raise GestureError(f'Maestro goal for {name!r} is {us}; need a finite pulse '
+                                   f'width')
+            targets[channel.channel] = channel.to_target(us)
         self._require_open()
         self._set_targets(targets)
-        return {name: self.channels[name].to_rad(targets[self.channels[name].channel] / 4)
-                for name in goals}
+        return {name: targets[self.channels[name].channel] / 4 for name in goals}
 
     def relax(self):
         """Target 0 (no pulses: the servos go limp) on every configured channel."""
@@ -270,15 +216,14 @@ class Maestro:
         self._set_targets({c.channel: 0 for c in self.channels.values()})
 
     def set_speed(self, limits):
-        """Limit slew rate in the Maestro: rad/s for all channels or {name: rad/s}; 0 = none."""
-        for channel, rad_s in self._per_channel(limits, 'speed limit (rad/s)'):
-            units = _units(rad_s / channel.rad_per_us / SPEED_UNIT_US_PER_S, MAX_TARGET)
-            self._set_speed(channel.channel, units)
+        """Limit slew rate in the Maestro: us/s for all channels or {name: us/s}; 0 = none."""
+        for channel, us_s in self._per_channel(limits, 'speed limit (us/s)'):
+            self._set_speed(channel.channel, _units(us_s / SPEED_UNIT_US_PER_S, MAX_TARGET))
 
     def set_acceleration(self, limits):
-        """Limit acceleration: rad/s^2 for all channels or {name: rad/s^2}; 0 = none."""
-        for channel, rad_s2 in self._per_channel(limits, 'acceleration limit (rad/s^2)'):
-            units = _units(rad_s2 / channel.rad_per_us / ACCEL_UNIT_US_PER_S2, MAX_ACCELERATION)
+        """Limit acceleration: us/s^2 for all channels or {name: us/s^2}; 0 = none."""
+        for channel, us_s2 in self._per_channel(limits, 'acceleration limit (us/s^2)'):
+            units = _units(us_s2 / ACCEL_UNIT_US_PER_S2, MAX_ACCELERATION)
             self._set_acceleration(channel.channel, units)
 
     def read_pulse_widths(self):
@@ -286,11 +231,6 @@ class Maestro:
         self._require_open()
         positions = self._positions([c.channel for c in self.channels.values()])
         return {c.name: positions[c.channel] / 4 for c in self.channels.values()}
-
-    def read_positions(self):
-        """{name: rad} of the pulses now being sent; nan for a channel that is off."""
-        return {name: self.channels[name].to_rad(us) if us else math.nan
-                for name, us in self.read_pulse_widths().items()}
 
     def is_moving(self):
         """

@@ -213,9 +213,9 @@ class DynamixelDriver:
 
 
 def pulse_channel(name, binding):
-    """Return a MaestroChannel that takes pulse widths in us as its "angles" (identity mapping)."""
+    """Return the MaestroChannel of a joint map's MaestroBinding (its pulse range)."""
     return MaestroChannel(name, binding.channel, min(binding.min_us, binding.max_us),
-                          max(binding.min_us, binding.max_us), neutral_us=0.0, rad_per_us=1.0)
+                          max(binding.min_us, binding.max_us))
 
 
 class MaestroDriver:
