@@ -19,6 +19,9 @@ BIN := $(CURDIR)/$(VENV)/bin
 OUT ?= out
 PYTEST_ARGS ?=
 DEBIAN_PACKAGES := pulseaudio pulseaudio-utils espeak-ng ffmpeg sox libportaudio2 \
+	flite festival festvox-us-slt-hts festvox-kallpc16k festvox-kdlpc16k festvox-ca-ona-hts \
+	festvox-czech-ph festvox-suopuhe-lj festvox-suopuhe-mv festvox-italp16k festvox-itapc16k \
+	festvox-ru \
 	libasound2-plugins alsa-utils libsndfile1 libxml2-utils liburdfdom-tools
 PROFILE := $(CURDIR)/gesture_node/share/fastdds_loopback.xml
 PACKAGE_FILES := setup.py setup.cfg package.xml

@@ -52,6 +52,12 @@ measure (all weights 0, a constant signal, no beats) is None, never a made-up nu
   follow speech; for each, the time from the pause's first frame until the body's mean joint
   distance to ``skeleton.rest_body()`` is below 0.05 m. A pause that ends (or a clip that ends)
   before that gives no time and counts as not reached.
+* ``self_shift_scores`` / ``self_shift_ratio``: BC of the motion against its own speech
+  divided by the mean BC of the same motion beats shifted in time by ±1, ±1.5, ... ±5.5 s
+  (``SELF_SHIFTS_S``, cyclically within the clip) against the same speech. 1.0 = chance: the
+  motion is no more in time with its speech than with speech seconds away; it cannot be
+  raised by adding motion beats everywhere (that raises both terms). Pooled over clips by
+  summing per-beat scores; the bootstrap resamples motion beats.
 * ``bootstrap_ci``: percentile bootstrap (2000 resamples, seed 0) of a mean, e.g. BC over
   pooled motion beats: the interval that says whether two BC values differ at all.
 * ``frechet_distance`` (FGD with motion-encoder features, Yoon et al. 2020):
@@ -66,6 +72,7 @@ from gesture_node import frames
 from gesture_node import skeleton
 
 BC_SIGMA = 0.1                  # s, beat consistency tolerance
+SELF_SHIFTS_S = tuple(0.5 * k for k in range(2, 12))   # 1.0 .. 5.5 s, the self-shift ratio
 BEAT_PROMINENCE = 0.02          # m/s, smallest speed dip that counts as a motion beat
 LOUDNESS_FLOOR_DB = -60.0
 SILENCE_DB = -45.0              # quieter frames are silence (speech is at -20 dBFS)
@@ -208,6 +215,39 @@ def beat_consistency(motion_times, audio_times, sigma=BC_SIGMA):
     """BC = mean of :func:`beat_scores`; None without motion beats or audio beats."""
     scores = beat_scores(motion_times, audio_times, sigma)
     return float(scores.mean()) if scores.size else None
+
+
+def self_shift_scores(motion_times, audio_times, duration, shifts=SELF_SHIFTS_S,
+                      sigma=BC_SIGMA):
+    """
+    Per motion beat: (its BC score, its mean BC score over the time shifts), two (n,) arrays.
+
+    ``duration`` (s) is the clip's length: shifted beats wrap around it.
+    """
+    m = np.asarray(motion_times, np.float64).reshape(-1)
+    own = beat_scores(m, audio_times, sigma)
+    if own.size == 0 or duration <= 0:
+        return np.zeros(0), np.zeros(0)
+    offsets = np.concatenate([shifts, -np.asarray(shifts)])
+    shifted = np.stack([beat_scores((m + s) % duration, audio_times, sigma) for s in offsets])
+    return own, shifted.mean(axis=0)
+
+
+def self_shift_ratio(own, shifted, n=2000, level=0.95, seed=0):
+    """
+    Ratio sum(own) / sum(shifted) of per-beat scores and its bootstrap interval over beats.
+
+    Return (ratio, (low, high)); (None, None) without beats or when the shifted sum is 0.
+    """
+    own, shifted = np.asarray(own, np.float64), np.asarray(shifted, np.float64)
+    if own.size == 0 or shifted.sum() <= 0:
+        return None, None
+    rng = np.random.default_rng(seed)
+    index = rng.integers(0, own.size, (n, own.size))
+    ratios = own[index].sum(axis=1) / np.maximum(shifted[index].sum(axis=1), 1e-12)
+    tail = 50.0 * (1.0 - level)
+    return (float(own.sum() / shifted.sum()),
+            (float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100.0 - tail))))
 
 
 def l1_diversity(points):

@@ -14,7 +14,7 @@
 
 
 """
-The motion teacher: procedural body, head, hand and face motion aligned to synthetic speech.
+The motion teacher: procedural body, head, hand and face motion timed by the speech audio.
 
 It is a teacher, not ground truth: a fixed set of rules from the gesture literature
 (McNeill's beats, Kendon's gesture phases, Cohen-Massaro coarticulation), evaluated on the
@@ -25,28 +25,29 @@ speech's own timing. All numbers below are module constants and go into dataset.
   spine -> neck -> head / shoulders -> elbows -> wrists), so bone lengths are exact; hands
   follow the wrist in the forearm's orientation (plus pronation and wrist flexion) and the
   fingers bend by one curl angle (skeleton.hand_pose).
-* Rest in silence: speech intervals are the non-pause phonemes, merged across pauses shorter
-  than ``MERGE_GAP_S``. An activation eases in over ``PREPARE_S`` before an interval and out
-  over ``RELEASE_S`` after it (smoothstep), and multiplies every speech-driven motion, so the
-  body is back at rest at most 0.45 s after speech stops. Idle sway (two sinusoids of the
-  torso, < 1 degree) and breathing (chest pitch and shoulder lift at 0.2-0.3 Hz) never stop.
+* Hearing: everything is timed from the audio alone (gesture_node.synth.prosody), so any
+  recording in any voice or language can be performed: speech activity, syllable nuclei
+  and their prominence, pitch accents.
+* Rest in silence: an activation eases in over ``PREPARE_S`` before each phrase of speech
+  activity and out over ``RELEASE_S`` after it (smoothstep), and multiplies every
+  speech-driven motion, so the body is back at rest at most 0.45 s after speech stops. Idle
+  sway (two sinusoids of the torso, < 1 degree) and breathing (chest pitch and shoulder lift
+  at 0.2-0.3 Hz) never stop.
 * Gesture space: per phrase the arms lift into a hold (shoulder flexion, abduction, elbow
   flexion, internal rotation, supination) whose height is drawn from the style; the idle hand
-  of one-handed styles holds lower. While speaking the hold drifts slowly (smoothed noise of
-  ``DRIFT_DEG``), as real hands wander between beats. The sizes were raised in 2026-12 after
-  the first teacher moved the arms at 0.30 m/s mean (keypoint L1div 0.044) against 0.71 m/s
-  (0.11) for the BEAT2 speaker.
-* Beats: on vowels with primary lexical stress (espeak-ng's lexicon), at most one per
-  ``min_gap`` and with the style's probability: preparation (hand rises, peak 150 ms before
-  the apex), stroke (fast down to the apex), retraction (back to the hold within 300 ms). The
-  apex lies 0-100 ms BEFORE the vowel onset; amplitude is proportional to the loudness at the
-  onset; the hand(s) follow the style's handedness; hands open during the stroke and relax
-  (skeleton's 15 degree curl) otherwise.
+  of one-handed styles holds lower. While speaking the hold drifts (smoothed noise of
+  ``DRIFT_DEG`` over ``DRIFT_SIGMA_S``), slow enough that its pauses do not blur the rhythm.
+* Beats: on prominent syllables, at most one per ``min_gap`` and with the style's
+  probability, in Kendon's phases (:func:`beat_keyframes`): preparation, stroke onto an apex
+  just before the syllable's onset, retraction; minimum-jerk movement between keyframes that
+  all sit on syllable onsets, so the arm's moments of rest fall on the rhythm of the speech.
+  Amplitude follows loudness and prominence; the hand(s) follow the style's handedness;
+  hands open during the stroke and relax (skeleton's 15 degree curl) otherwise.
 * Head: nods (pitch down and back, 6 degrees x strength) on pitch accents, i.e. local maxima of
   the f0 contour of an autocorrelation pitch tracker more than 2 semitones above the clip's
   median, at most one per 0.5 s; per-phrase tilt and turn; brows rise on accents.
-* Face: visemes (gesture_node.synth.visemes) from the phonemes; jawOpen is 0.55 x the viseme
-  jaw + 0.45 x the loudness envelope, so it follows the audio; blinks are a Poisson process
+* Face: visemes (gesture_node.synth.visemes) when the phonemes are known (jawOpen 0.55 x
+  the viseme jaw + 0.45 x the loudness envelope), else the jaw follows the loudness alone; blinks are a Poisson process
   (``blink_rate`` per minute, 150 ms each, closing 50 ms, opening 100 ms); a per-clip smile
   with slow drift; gaze saccades every 0.8-3 s.
 """
@@ -58,18 +59,23 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from gesture_node import frames, skeleton
-from gesture_node.synth import visemes
+from gesture_node.synth import prosody, visemes
 
-MERGE_GAP_S = 0.6         # pauses shorter than this keep the gesture hold
 PREPARE_S = 0.4           # activation rises over this before speech
 RELEASE_S = 0.45          # ... and falls to rest over this after speech
-APEX_LEAD_S = (0.0, 0.1)  # stroke apex this long before the stressed vowel's onset
-STROKE_DEG = 20.0         # elbow: stroke extension at amplitude 1
-PREPARE_DEG = 28.0        # elbow: preparation lift at amplitude 1
-DRIFT_DEG = (8.0, 6.0, 12.0, 15.0)  # hold drift while speaking: flex, abduct, elbow, supinate
-DRIFT_SIGMA_S = 0.5       # Gaussian smoothing of the drift (slow wandering of the hands)
+APEX_LEAD_S = (0.03, 0.07)  # stroke apex this long before the prominent syllable's onset
+STROKE_S = (0.12, 0.5)     # stroke duration range (top to apex)
+PREPARE_MAX_S = 0.9        # longest preparation (rest to top)
+RETRACT_MAX_S = 1.2        # longest retraction (apex to hold)
+MIN_PHASE_S = 0.1          # shortest phase between two keyframes
+SYMPATHY = 0.25            # the arm that does not beat moves this much along
+STROKE_DEG = 45.0          # elbow: stroke extension at amplitude 1
+PREPARE_DEG = 55.0         # elbow: preparation lift at amplitude 1
+FLEX_DEG = 20.0            # shoulder: preparation lift at amplitude 1
+WRIST_DEG = 35.0           # wrist: flexion on the stroke at amplitude 1
+DRIFT_DEG = (4.0, 3.0, 6.0, 8.0)   # hold drift while speaking: flex, abduct, elbow, supinate
+DRIFT_SIGMA_S = 1.2        # Gaussian smoothing of the drift (slow wandering of the hands)
 NOD_DEG = 6.0
-ACCENT_SEMITONES = 2.0
 BLINK_S = (0.05, 0.1)     # closing, opening
 REST_CURL = np.radians(15.0)
 OPEN_CURL = np.radians(2.0)
@@ -108,113 +114,32 @@ SIDES = {'left': 1.0, 'right': -1.0}     # sign of y for each side
 def rules():
     """Return the teacher's rules and constants as a JSON-able dict (for dataset.json)."""
     return {
-        'kind': 'procedural teacher (rules), not ground truth',
+        'kind': 'procedural teacher (rules), not ground truth; timing from the audio alone',
+        'hearing': 'gesture_node.synth.prosody: speech activity, syllable nuclei (de Jong & '
+                   'Wempe 2009 style intensity peaks, voiced), prominence = z(f0) + z(level) '
+                   '+ 0.5 z(length), pitch accents',
         'skeleton': 'gesture_node.skeleton rest pose x body size 0.92..1.08; joint angles + '
                     'forward kinematics, exact bone lengths; hands by skeleton.hand_pose',
-        'rest': f'speech intervals merged across pauses < {MERGE_GAP_S} s; activation eases in '
-                f'{PREPARE_S} s before and out {RELEASE_S} s after speech (smoothstep); idle '
-                'sway < 1 deg and breathing 0.2-0.3 Hz continue in silence',
-        'beats': f'on primary-stressed vowels (espeak-ng lexicon); preparation, stroke with apex '
-                 f'{APEX_LEAD_S[0]}-{APEX_LEAD_S[1]} s before the vowel onset, retraction '
-                 f'0.3 s; elbow lift {PREPARE_DEG} deg / stroke {STROKE_DEG} deg x amplitude; '
-                 'amplitude proportional to loudness; hands open on strokes',
+        'rest': f'speech activity merged across pauses < {prosody.MERGE_GAP_S} s; activation '
+                f'eases in {PREPARE_S} s before and out {RELEASE_S} s after speech '
+                '(smoothstep); idle sway < 1 deg and breathing 0.2-0.3 Hz continue in silence',
+        'beats': 'on prominent syllables, at most one per style min_gap; preparation, stroke '
+                 f'({STROKE_S[0]}-{STROKE_S[1]} s) onto an apex {APEX_LEAD_S[0]}-'
+                 f'{APEX_LEAD_S[1]} s before the syllable onset, retraction ending on a '
+                 'syllable 0.3-0.9 s later; every phase boundary on a syllable onset; '
+                 'minimum-jerk phases; elbow lift '
+                 f'{PREPARE_DEG} deg / stroke {STROKE_DEG} deg x amplitude; amplitude from '
+                 'loudness and prominence; hands open on strokes',
+        'drift': f'hold drift {DRIFT_DEG} deg (flex, abduct, elbow, supinate), smoothed over '
+                 f'{DRIFT_SIGMA_S} s',
         'head': f'nods {NOD_DEG} deg x strength on pitch accents (f0 local maxima > '
-                f'{ACCENT_SEMITONES} semitone over the median, autocorrelation tracker); '
-                'per-phrase tilt and turn; brow raises on accents',
-        'face': 'Cohen-Massaro coarticulated visemes; jawOpen = 0.55 viseme + 0.45 loudness; '
-                'Poisson blinks of 150 ms; smile with slow drift; gaze saccades',
+                f'{prosody.ACCENT_SEMITONES} semitone over the median); per-phrase tilt and '
+                'turn; brow raises on accents',
+        'face': 'with phonemes: Cohen-Massaro coarticulated visemes, jawOpen = 0.55 viseme + '
+                '0.45 loudness; audio only: jawOpen = 0.6 loudness^0.8; Poisson blinks of '
+                '150 ms; smile with slow drift; gaze saccades',
         'styles': {name: vars(style) for name, style in STYLES.items()},
     }
-
-
-# --- audio analysis -------------------------------------------------------------------------
-
-def loudness_envelope(audio, rate, n_frames, fps=frames.FPS):
-    """Return the RMS of ``audio`` in a 1/fps window centred on each frame time, (n_frames,)."""
-    x = np.asarray(audio, np.float64)
-    half = int(round(rate / fps / 2))
-    centres = np.round(np.arange(n_frames) * rate / fps).astype(int)
-    c = np.concatenate([[0.0], np.cumsum(x * x)])
-    lo = np.clip(centres - half, 0, x.size)
-    hi = np.clip(centres + half, 0, x.size)
-    return np.sqrt((c[hi] - c[lo]) / np.maximum(hi - lo, 1))
-
-
-def pitch_track(audio, rate, hop_s=0.01, fmin=70.0, fmax=400.0, window_s=0.04):
-    """
-    Autocorrelation pitch tracker: return (f0 Hz, voiced mask), one value per ``hop_s``.
-
-    Each 40 ms Hann-windowed frame's autocorrelation is normalised by the window's own
-    (Boersma 1993); f0 is the peak of the shortest run of lags within [1/fmax, 1/fmin]
-    whose correlation is at least 0.9 of the best (against octave errors), refined by
-    parabolic interpolation. A
-    frame is voiced when that correlation exceeds 0.5 and its level is within 35 dB of the
-    loudest frame. Frame i is centred on i * hop_s.
-    """
-    x = np.asarray(audio, np.float64)
-    win = int(round(window_s * rate))
-    hop = int(round(hop_s * rate))
-    n = int(np.ceil(x.size / hop))
-    padded = np.pad(x, (win // 2, win + n * hop - x.size))
-    frames_ = np.lib.stride_tricks.sliding_window_view(padded, win)[::hop][:n]
-    frames_ = frames_ - frames_.mean(axis=1, keepdims=True)
-    w = np.hanning(win)
-    size = 1 << int(np.ceil(np.log2(2 * win)))
-    acf = np.fft.irfft(np.abs(np.fft.rfft(frames_ * w, size)) ** 2, size)[:, :win]
-    wacf = np.fft.irfft(np.abs(np.fft.rfft(w, size)) ** 2, size)[:win]
-    energy = acf[:, 0]
-    r = acf / np.maximum(energy[:, None], 1e-20) / (wacf / wacf[0])
-    lo, hi = int(rate / fmax), min(win - 2, int(np.ceil(rate / fmin)))
-    band = r[:, lo:hi + 1]
-    best = band.max(axis=1)
-    good = band >= 0.9 * best[:, None]
-    # the peak of the first run of lags within 90 % of the best (not the run's rising edge)
-    after = np.arange(band.shape[1]) >= np.argmax(good, axis=1)[:, None]
-    run = after & good & ~(np.cumsum(after & ~good, axis=1) > 0)
-    lag = np.argmax(np.where(run, band, -np.inf), axis=1)
-    rows = np.arange(n)
-    # parabolic refinement around the chosen lag
-    k = np.clip(lag + lo, 1, win - 2)
-    a, b, c = r[rows, k - 1], r[rows, k], r[rows, k + 1]
-    denominator = a - 2 * b + c
-    shift = np.divide(0.5 * (a - c), denominator, out=np.zeros(n),
-                      where=np.abs(denominator) > 1e-12)
-    f0 = rate / (k + np.clip(shift, -0.5, 0.5))
-    level = 10 * np.log10(np.maximum(energy, 1e-20) / max(energy.max(), 1e-20))
-    voiced = (b > 0.5) & (level > -35.0)
-    return f0, voiced
-
-
-def pitch_accents(f0, voiced, hop_s=0.01, min_gap_s=0.5):
-    """Return [(time s, strength 0..1)] of f0 peaks > ACCENT_SEMITONES over the median."""
-    if voiced.sum() < 10:
-        return []
-    st = np.full(f0.shape, -np.inf)
-    st[voiced] = 12 * np.log2(f0[voiced] / np.median(f0[voiced]))
-    reach = int(round(0.15 / hop_s))
-    padded = np.pad(st, reach, constant_values=-np.inf)
-    local_max = np.lib.stride_tricks.sliding_window_view(padded, 2 * reach + 1).max(axis=1)
-    peaks = np.flatnonzero(voiced & (st >= local_max) & (st > ACCENT_SEMITONES))
-    accents, last = [], -np.inf
-    for i in peaks:
-        t = i * hop_s
-        if t - last >= min_gap_s:
-            accents.append((t, float(np.clip((st[i] - ACCENT_SEMITONES) / 4.0, 0.25, 1.0))))
-            last = t
-    return accents
-
-
-def speech_intervals(phonemes, merge_gap=MERGE_GAP_S):
-    """Return [(start, end)] of speech (non-pause phonemes), merged across short pauses."""
-    out = []
-    for p in phonemes:
-        if p.is_pause:
-            continue
-        if out and p.start - out[-1][1] < merge_gap:
-            out[-1][1] = max(out[-1][1], p.end)
-        else:
-            out.append([p.start, p.end])
-    return [tuple(i) for i in out]
 
 
 # --- shapes ---------------------------------------------------------------------------------
@@ -245,29 +170,32 @@ class Performance:
     """What the teacher did for one clip: the motion and the events it reacted to."""
 
     sequence: frames.GestureSequence
-    beats: list          # (vowel onset s, apex s, amplitude, sides)
+    beats: list          # (accent onset s, apex s, amplitude, sides)
     accents: list        # (time s, strength)
     blinks: list         # time s
     intervals: list      # speech (start, end) s
+    nuclei: int = 0      # syllable nuclei heard
+    prominent_onsets: list = None   # onsets (s) of the prominent ones
 
 
-def perform(phonemes, audio, rate, n_frames, style, body_scale, rng, fps=frames.FPS):
+def perform(audio, rate, n_frames, style, body_scale, rng, phonemes=None, fps=frames.FPS):
     """
     Run the teacher on one clip's speech; return a Performance.
 
-    ``phonemes``: speech.Phoneme list on the clip's time line (s); ``audio``: the clip's mono
-    audio at ``rate`` (loudness-normalised); ``style``: a Style; ``rng``: numpy Generator.
+    ``audio``: the clip's mono audio at ``rate`` (loudness-normalised), the only input the
+    timing comes from; ``phonemes``: optional speech.Phoneme list on the clip's time line for
+    the visemes (without it the mouth follows the loudness alone); ``style``: a Style;
+    ``rng``: numpy Generator.
     """
     t = np.arange(n_frames) / fps
-    rms = loudness_envelope(audio, rate, n_frames, fps)
-    intervals = speech_intervals(phonemes)
+    heard = prosody.analyse(audio, rate)
+    rms = prosody.loudness_envelope(audio, rate, n_frames, fps)
+    intervals = heard.intervals
     speaking = np.zeros(n_frames, bool)
     for a, b in intervals:
         speaking |= (t >= a) & (t < b)
     reference = np.percentile(rms[speaking], 95) if speaking.any() else max(rms.max(), 1e-9)
     loud = np.clip(rms / max(reference, 1e-9), 0.0, 1.0)
-    f0, voiced = pitch_track(audio, rate)
-    accents = pitch_accents(f0, voiced)
 
     phrase_h = np.array([_activation(t, a, b) for a, b in intervals]).reshape(-1, n_frames)
     h = phrase_h.max(axis=0) if intervals else np.zeros(n_frames)
@@ -280,41 +208,110 @@ def perform(phonemes, audio, rate, n_frames, style, body_scale, rng, fps=frames.
         total = np.maximum(phrase_h.sum(axis=0), 1e-9)
         return (phrase_h.T @ values) / total[:, None] * h[:, None]
 
-    beats = _choose_beats(phonemes, rms / max(reference, 1e-9), t, style, rng)
-    arms = {side: _arm_angles(side, t, h, per_phrase, intervals, beats, style, rng)
+    onsets = np.array(sorted(n.onset for n in heard.nuclei))
+    beats = _choose_beats(heard.prominent, loud, t, style, rng)
+    arms = {side: _arm_angles(side, t, h, per_phrase, intervals, beats, onsets, style, rng)
             for side in SIDES}
-    head = _head_angles(t, h, per_phrase, intervals, accents, style, rng)
+    head = _head_angles(t, h, per_phrase, intervals, heard.accents, style, rng)
     torso = _torso_angles(t, h, rng)
     body, hands = _forward_kinematics(body_scale, torso, head, arms)
-    face, blinks = _face(phonemes, loud, t, accents, h, style, rng, n_frames, fps)
+    face, blinks = _face(phonemes, loud, t, heard.accents, h, style, rng, n_frames, fps)
     head_rotation = Rotation.from_euler('xyz', head).as_rotvec()
     seq = frames.GestureSequence(body=body, head_rotation=head_rotation, hands=hands, face=face,
                                  fps=fps)
-    return Performance(seq, beats, accents, blinks, intervals)
+    return Performance(seq, beats, heard.accents, blinks, intervals, len(heard.nuclei),
+                       [n.onset for n in heard.prominent])
 
 
-def _choose_beats(phonemes, loudness, t, style, rng):
-    """Pick beat onsets among primary-stressed vowels; return (onset, apex, amp, sides)."""
+def _choose_beats(prominent, loudness, t, style, rng):
+    """Pick beats among prominent syllables; return [(onset, apex, amplitude, sides)]."""
     beats, last = [], -np.inf
-    for p in phonemes:
-        if p.stress != 2 or not visemes.is_vowel(p.name) or p.start - last < style.min_gap:
+    for nucleus in prominent:
+        if nucleus.onset - last < style.min_gap or rng.random() >= style.beat_prob:
             continue
-        if rng.random() >= style.beat_prob:
-            continue
-        loud = float(np.interp(p.start + 0.03, t, loudness))
-        amplitude = style.amplitude * float(np.clip(loud, 0.2, 1.0)) * rng.uniform(0.8, 1.2)
+        loud = float(np.interp(nucleus.peak, t, loudness))
+        accent = float(np.clip(0.75 + 0.25 * nucleus.prominence, 0.75, 1.25))
+        amplitude = (style.amplitude * float(np.clip(loud, 0.3, 1.0)) * accent
+                     * rng.uniform(0.85, 1.15))
         if rng.random() < style.both_hands:
             sides = ('left', 'right')
         else:
             other = 'left' if style.dominant == 'right' else 'right'
             sides = (style.dominant if rng.random() < style.dominance else other,)
-        apex = p.start - rng.uniform(*APEX_LEAD_S)
-        beats.append((p.start, apex, amplitude, sides))
-        last = p.start
+        beats.append((nucleus.onset, nucleus.onset - rng.uniform(*APEX_LEAD_S), amplitude,
+                      sides))
+        last = nucleus.onset
     return beats
 
 
-def _arm_angles(side, t, h, per_phrase, intervals, beats, style, rng):
+def _latest(onsets, lo, hi, default):
+    """The last syllable onset in [lo, hi], else ``default``."""
+    inside = onsets[(onsets >= lo) & (onsets <= hi)]
+    return float(inside[-1]) if inside.size else float(default)
+
+
+def _first(onsets, lo, hi, default):
+    """The first syllable onset in [lo, hi], else ``default``."""
+    inside = onsets[(onsets >= lo) & (onsets <= hi)]
+    return float(inside[0]) if inside.size else float(default)
+
+
+def beat_keyframes(beats, onsets):
+    """
+    Keyframes [(time s, lift, strike, beat index)] of the beats, every one on a syllable onset.
+
+    A beat is preparation (from the hold to the lifted top), stroke (down onto the apex,
+    0.12-0.4 s, ending on the prominent syllable's onset) and retraction (back to the hold,
+    ending on a syllable 0.3-0.9 s after the apex). The preparation's start and the top are
+    put on the syllable onsets before the apex, so that the arms' moments of rest fall on the
+    rhythm of the speech. When the next beat comes before the retraction ends, the arms go
+    from the apex straight up into the next stroke. Both arms share the keyframes (the one
+    that does not beat moves along a little), so their pauses coincide.
+    """
+    keys = []
+    for index, (_, apex, amplitude, _) in enumerate(beats):
+        top = _latest(onsets, apex - STROKE_S[1], apex - STROKE_S[0], apex - 0.2)
+        if keys and keys[-1][1] == 0.0 and keys[-1][2] == 0.0 and keys[-1][0] > top - 0.2:
+            keys.pop()                               # the retraction runs into this beat
+        if keys and top - keys[-1][0] < MIN_PHASE_S:
+            continue                                 # no room for a stroke: skip the beat
+        if not keys or keys[-1][2] == 0.0:
+            start = _latest(onsets, top - PREPARE_MAX_S, top - 0.15, top - 0.35)
+            if keys:
+                start = max(start, keys[-1][0] + MIN_PHASE_S)
+            if top - start >= MIN_PHASE_S:
+                keys.append((start, 0.0, 0.0, index))
+        keys.append((top, amplitude, 0.0, index))
+        keys.append((apex, 0.0, amplitude, index))
+        keys.append((_first(onsets, apex + 0.3, apex + RETRACT_MAX_S, apex + 0.5), 0.0, 0.0,
+                     index))
+    return keys
+
+
+def side_keyframes(keys, beats, side):
+    """One arm's keyframes [(time, lift, strike)]: full size where it beats, else SYMPATHY."""
+    return [(time, lift * gain, strike * gain) for time, lift, strike, index in keys
+            for gain in [1.0 if side in beats[index][3] else SYMPATHY]]
+
+
+def _minimum_jerk(t, keys):
+    """(T, 2) lift and strike through ``keys`` with zero velocity at every key."""
+    out = np.zeros((len(t), 2))
+    if not keys:
+        return out
+    times = np.array([k[0] for k in keys])
+    values = np.array([k[1:] for k in keys])
+    i = np.clip(np.searchsorted(times, t, side='right') - 1, 0, len(keys) - 1)
+    j = np.minimum(i + 1, len(keys) - 1)
+    span = np.maximum(times[j] - times[i], 1e-9)
+    u = np.clip((t - times[i]) / span, 0.0, 1.0)
+    s = u ** 3 * (10 - 15 * u + 6 * u * u)
+    out = values[i] + (values[j] - values[i]) * s[:, None]
+    out[t < times[0]] = values[0]
+    return out
+
+
+def _arm_angles(side, t, h, per_phrase, intervals, beats, onsets, style, rng):
     """Return dict of (T,) joint angles (rad) of one arm: flex, abduct, twist, elbow, ..."""
     n = len(intervals)
     relative = 1.0 if style.both_hands > 0.3 or side == style.dominant else style.idle_hold
@@ -326,26 +323,18 @@ def _arm_angles(side, t, h, per_phrase, intervals, beats, style, rng):
         level * np.radians(rng.uniform(45, 80, n)),     # elbow flexion
         level * np.radians(rng.uniform(-15, 45, n)),    # supination (palm up; < 0 down)
     ], axis=1).reshape(n, 5))
-    up = np.zeros_like(t)
-    down = np.zeros_like(t)
-    open_ = np.zeros_like(t)
-    for _, apex, amplitude, sides in beats:
-        if side not in sides:
-            continue
-        tau = t - apex
-        up += amplitude * bump(tau, -0.45, -0.15, 0.0)
-        down += amplitude * bump(tau, -0.15, 0.0, 0.3)
-        open_ = np.maximum(open_, min(1.0, amplitude) * bump(tau, -0.3, -0.02, 0.35))
+    up, down = _minimum_jerk(t, side_keyframes(beat_keyframes(beats, onsets), beats, side)).T
+    open_ = np.clip(down + 0.5 * up, 0.0, 1.0)
     gate = h
     drift = relative * h[:, None] * np.radians(DRIFT_DEG) * _slow_noise(len(t), 4, rng)
     return {
-        'flex': hold[:, 0] + drift[:, 0] + gate * np.radians(10 * up - 7 * down),
-        'abduct': hold[:, 1] + drift[:, 1] + gate * np.radians(5 * up),
+        'flex': hold[:, 0] + drift[:, 0] + gate * np.radians(FLEX_DEG * (up - 0.7 * down)),
+        'abduct': hold[:, 1] + drift[:, 1] + gate * np.radians(0.5 * FLEX_DEG * up),
         'twist': hold[:, 2],
         'elbow': hold[:, 3] + drift[:, 2] + gate * np.radians(PREPARE_DEG * up
                                                               - STROKE_DEG * down),
         'supinate': hold[:, 4] + drift[:, 3],
-        'wrist': gate * np.radians(-14 * up + 20 * down),
+        'wrist': gate * np.radians(WRIST_DEG * (down - 0.7 * up)),
         'curl': REST_CURL - (REST_CURL - OPEN_CURL) * np.clip(gate * open_ + 0.3 * h, 0, 1),
     }
 
@@ -465,8 +454,13 @@ def _forward_kinematics(scale, torso, head, arms):
 def _face(phonemes, loud, t, accents, h, style, rng, n_frames, fps):
     """Return (T, 52) blendshape weights and the blink times."""
     f = frames.FACE
-    face = visemes.mouth_track(phonemes, n_frames, fps)
-    face[:, f['jawOpen']] = 0.55 * face[:, f['jawOpen']] + 0.45 * loud ** 0.8
+    if phonemes:
+        face = visemes.mouth_track(phonemes, n_frames, fps)
+        face[:, f['jawOpen']] = 0.55 * face[:, f['jawOpen']] + 0.45 * loud ** 0.8
+    else:                      # audio only: the mouth opens with the loudness
+        face = np.zeros((n_frames, frames.N_FACE), np.float32)
+        face[:, f['jawOpen']] = 0.6 * loud ** 0.8
+        face[:, f['mouthClose']] = 0.25 * (1.0 - loud) * h
     duration = n_frames / fps
     blinks, time = [], rng.exponential(60.0 / style.blink_rate)
     while time < duration:
