@@ -34,13 +34,13 @@ import soundfile
 
 from gesture_node import clips, frames, skeleton
 from gesture_node.errors import GestureError
-from gesture_node.synth import corpus, motion, room, speech, texts, visemes
+from gesture_node.synth import corpus, motion, prosody, room, speech, texts, visemes
 
 pytestmark = pytest.mark.skipif(shutil.which('espeak-ng') is None,
                                 reason='espeak-ng is not installed (apt install espeak-ng)')
 
 MINUTES = 0.5
-SEED = 7
+SEED = 35          # two clips: a flite voice (audio only) and an espeak-ng one
 
 
 @pytest.fixture(scope='module')
@@ -81,8 +81,8 @@ def test_clips_load_with_matching_audio(loaded, corpus_dir):
         assert abs(clip.duration - clip.audio.size / clip.sample_rate) <= 0.5 / frames.FPS
         assert clip.sequence.fps == frames.FPS
         assert {'subject', 'source', 'licence'} <= clip.meta.keys()
-        active = np.abs(clip.audio) > 1e-3
-        assert 0.2 < active.mean() < 0.95           # speech and silence both present
+        speaking = sum(b - a for a, b in clip.meta['speech_intervals']) / clip.duration
+        assert 0.2 < speaking < 0.95                # speech and silence both present
         assert np.abs(clip.audio).max() <= 1.0
 
 
@@ -104,12 +104,16 @@ def test_bone_lengths_match_the_scaled_skeleton(loaded):
 
 def test_face_weights_in_range_and_mouth_moves(loaded):
     _, clip_list = loaded
+    engines = set()
     for clip in clip_list:
         face = clip.sequence.face
         assert face.min() >= 0.0 and face.max() <= 1.0
         assert face[:, frames.FACE['jawOpen']].max() > 0.3
-        assert face[:, frames.FACE['mouthClose']].max() > 0.2        # bilabials close it
-        assert face[:, frames.FACE['mouthPucker']].max() > 0.2       # rounded vowels, w
+        engines.add(clip.meta['speaker']['voice'].split(':')[0])
+        if clip.meta['speaker']['voice'].startswith('espeak:'):    # timed phonemes: visemes
+            assert face[:, frames.FACE['mouthClose']].max() > 0.2    # bilabials close it
+            assert face[:, frames.FACE['mouthPucker']].max() > 0.2   # rounded vowels, w
+    assert engines == {'espeak', 'flite'}
 
 
 def test_jaw_open_follows_the_loudness(loaded):
@@ -229,7 +233,7 @@ def test_phoneme_timing_against_audio_energy(loaded):
     manifest, _ = loaded
     timing = manifest['speech']['phoneme_timing']
     for key in ('accuracy_vs_energy_onsets', 'accuracy_vs_energy_offsets'):
-        assert timing[key]['count'] >= 5
+        assert timing[key]['count'] >= 2             # one espeak-ng clip of a few sentences
         assert timing[key]['median_ms'] <= 10.0, timing
         assert timing[key]['p90_ms'] <= 25.0, timing
     assert timing['stress_matched'] > 0.9
@@ -273,17 +277,17 @@ def test_pitch_tracker_on_harmonic_tones_and_voices():
     t = np.arange(rate) / rate
     for f0 in (90.0, 150.0, 240.0, 330.0):
         tone = sum(np.sin(2 * np.pi * k * f0 * t) / k for k in range(1, 6))
-        est, voiced = motion.pitch_track(tone * 0.1, rate)
+        est, voiced = prosody.pitch_track(tone * 0.1, rate)
         assert voiced[5:-5].all()
         assert np.median(est[voiced]) == pytest.approx(f0, rel=0.02)
     noise = np.random.default_rng(0).normal(0, 0.1, rate)
-    assert motion.pitch_track(noise, rate)[1].mean() < 0.2
+    assert prosody.pitch_track(noise, rate)[1].mean() < 0.2
     medians = []
     for pitch in (20, 80):
         utt = speech.engine().synthesize('We painted the whole kitchen on Sunday.', 'en-us',
                                          160, pitch)
         audio = corpus.audio_io.resample(utt.audio, utt.sample_rate, rate)
-        est, voiced = motion.pitch_track(audio, rate)
+        est, voiced = prosody.pitch_track(audio, rate)
         medians.append(np.median(est[voiced]))
     assert medians[1] > medians[0] * 1.3
 

@@ -186,12 +186,15 @@ def make_clip(seed, index, target_s):
     style = motion.STYLES[sorted(motion.STYLES)[int(rng.integers(len(motion.STYLES)))]]
     body_scale = float(rng.uniform(*BODY_SCALE))
     speaker = _Speaker(voice)
-    raw, phonemes, sentences, (onset_errors, offset_errors), stress = _speak(
-        speaker, rng, target_s)
-    clean = audio_io.resample(raw, speaker.sample_rate, SAMPLE_RATE)
     perturbation = voice['perturbation']
-    clean = voices.perturb(clean, SAMPLE_RATE, perturbation)
     stretch = voices.time_factor(perturbation)
+    raw, phonemes, sentences, (onset_errors, offset_errors), stress = _speak(
+        speaker, rng, target_s / stretch)
+    clean = audio_io.resample(raw, speaker.sample_rate, SAMPLE_RATE)
+    clean = voices.perturb(clean, SAMPLE_RATE, perturbation)
+    frame = SAMPLE_RATE // frames.FPS           # whole frames, at least the planned length
+    length = max(int(math.ceil(target_s * frames.FPS)), -(-clean.size // frame)) * frame
+    clean = np.pad(clean, (0, length - clean.size))
     phonemes = [speech.Phoneme(p.name, p.start * stretch, p.end * stretch, p.stress)
                 for p in phonemes]
     audio = audio_io.normalize_loudness(clean, SAMPLE_RATE)

@@ -69,6 +69,8 @@ PREPARE_MAX_S = 0.9        # longest preparation (rest to top)
 RETRACT_MAX_S = 1.2        # longest retraction (apex to hold)
 MIN_PHASE_S = 0.1          # shortest phase between two keyframes
 SYMPATHY = 0.25            # the arm that does not beat moves this much along
+REST_FILL_S = 0.5          # rests between beats longer than this get a small lift
+REST_LIFT = 0.3            # ... of this fraction of the last beat's amplitude
 STROKE_DEG = 45.0          # elbow: stroke extension at amplitude 1
 PREPARE_DEG = 55.0         # elbow: preparation lift at amplitude 1
 FLEX_DEG = 20.0            # shoulder: preparation lift at amplitude 1
@@ -277,15 +279,37 @@ def beat_keyframes(beats, onsets):
             continue                                 # no room for a stroke: skip the beat
         if not keys or keys[-1][2] == 0.0:
             start = _latest(onsets, top - PREPARE_MAX_S, top - 0.15, top - 0.35)
-            if keys:
-                start = max(start, keys[-1][0] + MIN_PHASE_S)
-            if top - start >= MIN_PHASE_S:
+            if keys and start < keys[-1][0] + MIN_PHASE_S:
+                start = keys[-1][0]        # the retraction's end is the preparation's start
+            if top - start >= MIN_PHASE_S and (not keys or start > keys[-1][0]):
                 keys.append((start, 0.0, 0.0, index))
         keys.append((top, amplitude, 0.0, index))
         keys.append((apex, 0.0, amplitude, index))
         keys.append((_first(onsets, apex + 0.3, apex + RETRACT_MAX_S, apex + 0.5), 0.0, 0.0,
                      index))
-    return keys
+    return _fill_rests(keys, beats, onsets)
+
+
+def _fill_rests(keys, beats, onsets):
+    """
+    Between two beats, a rest longer than ``REST_FILL_S`` gets a small lift on a syllable.
+
+    A still hand between keyframes has its slowest moment anywhere in the rest; a small
+    movement through a syllable onset puts it on the rhythm (hands are rarely still while
+    speaking).
+    """
+    out = []
+    for a, b in zip(keys, keys[1:] + [None]):
+        out.append(a)
+        if b is None or a[1:3] != (0.0, 0.0) or b[1:3] != (0.0, 0.0):
+            continue
+        if b[0] - a[0] < REST_FILL_S:
+            continue
+        inside = onsets[(onsets > a[0] + 0.2) & (onsets < b[0] - 0.2)]
+        if inside.size:
+            middle = inside[np.argmin(np.abs(inside - 0.5 * (a[0] + b[0])))]
+            out.append((float(middle), REST_LIFT * beats[a[3]][2], 0.0, a[3]))
+    return out
 
 
 def side_keyframes(keys, beats, side):

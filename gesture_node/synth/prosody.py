@@ -22,7 +22,8 @@ can become a training clip. All times are seconds on the audio's own time line.
 * Intensity: the level (dB) of the 300-3000 Hz band (where vowels carry their energy) in
   25 ms Hann windows every 10 ms, smoothed by a 15 ms Gaussian.
 * Speech activity: frames within ``ACTIVITY_DB`` of the loud end of the intensity (its 99th
-  percentile), merged across gaps shorter than ``MERGE_GAP_S``; runs shorter than 0.1 s drop.
+  percentile), merged across gaps shorter than ``MERGE_GAP_S``; runs shorter than 0.1 s, and
+  runs without a syllable nucleus (noise, a door), drop.
 * Syllable nuclei (after de Jong & Wempe 2009): intensity peaks at least ``DIP_DB`` above the
   dips on both sides, no closer than ``NUCLEUS_GAP_S``, louder than the clip's median active
   intensity minus 6 dB and ``NUCLEUS_DB`` of the loud end, and voiced within 30 ms. A
@@ -273,6 +274,8 @@ def analyse(audio, rate):
     found = nuclei(level, f0, voiced, intervals,
                    x if rate == features.SAMPLE_RATE else audio.resample(x, rate,
                                                                          features.SAMPLE_RATE))
+    # speech has syllables: activity without any (noise, a door) is not a phrase
+    intervals = [(a, b) for a, b in intervals if any(a <= n.peak <= b for n in found)]
     return Prosody(x.size / rate, intervals, found, pitch_accents(f0, voiced), f0, voiced)
 
 
