@@ -22,7 +22,8 @@ shapes, expanded from the clip's per-frame confidences. Everything is numpy (flo
 adapter belongs to the training code.
 
 :func:`split_clips` splits by clip and, where there are too few clips, by time with a gap of one
-window, so no window of one split overlaps a window of another. :func:`compute_stats` gives the
+window, so no window of one split overlaps a window of another; with very little data the
+splits come off the ends of the longest clips. :func:`compute_stats` gives the
 masked mean / std for normalisation: compute it on the train split only.
 """
 
@@ -108,6 +109,38 @@ def _cut_clips_in_time(usable, wanted, needed, window):
     return splits
 
 
+def _cut_longest_clips(usable, wanted, needed, window):
+    """
+    Cut val / test off the ends of the longest clips, each at least one window.
+
+    Clips are cut until val and test hold their share of all frames; the others stay whole
+    in train.
+
+    For a little data (one 40 s video: 600 frames) where a proportional cut of every clip
+    would give no split a whole window. A clip needs one train window, and per split a gap
+    and a window: 5 windows (21 s) for val and test.
+    """
+    total = sum(n for _, n in usable)
+    remaining = {s: max(window, int(round(wanted[s] * total))) for s in needed}
+    splits = {'train': [], 'val': [], 'test': []}
+    for path, n in sorted(usable, key=lambda item: (-item[1], item[0])):
+        room = n - window * (len(needed) + 1)          # the gaps and one train window
+        todo = [s for s in needed if remaining[s] > 0]
+        if not todo or room < window * len(todo):
+            splits['train'].append(Segment(path, 0, n))
+            continue
+        size = {s: max(window, min(remaining[s], room // len(todo))) for s in todo}
+        train = n - sum(size.values()) - window * len(todo)
+        splits['train'].append(Segment(path, 0, train))
+        start = train
+        for split in todo:
+            start += window
+            splits[split].append(Segment(path, start, start + size[split]))
+            start += size[split]
+            remaining[split] -= size[split]
+    return splits
+
+
 def split_lengths(lengths, val=0.1, test=0.1, seed=0, window=WINDOW):
     """
     Split clips given as [(path, n_frames)] into {'train', 'val', 'test': [Segment]}.
@@ -129,13 +162,20 @@ def split_lengths(lengths, val=0.1, test=0.1, seed=0, window=WINDOW):
         splits = _deal_whole_clips(usable, wanted, needed, seed)
     if splits is None:
         splits = _cut_clips_in_time(usable, wanted, needed, window)
+        if not all(splits[s] for s in needed):
+            splits = _cut_longest_clips(usable, wanted, needed, window)
     splits['train'] += [Segment(p, 0, n) for p, n in lengths if n < window]
     for split in needed + ['train']:
         if not any(s.stop - s.start >= window for s in splits[split]):
             frames_total = sum(n for _, n in lengths)
+            longest = max((n for _, n in lengths), default=0)
+            need = window * (2 * len(needed) + 1)
             raise GestureError(
                 f'not enough data for a {split} split: {len(lengths)} clips, {frames_total} '
-                f'frames; each split needs at least one {window}-frame window (plus gaps)')
+                f'frames (longest {longest}); each split needs a {window}-frame window plus '
+                f'a gap, so a clip of at least {need} frames ({need / frames.FPS:.1f} s) or '
+                f'{len(needed) + 1} clips of {window}+ frames would do; or give a '
+                'validation folder (--val-data) and --test 0')
     return splits
 
 

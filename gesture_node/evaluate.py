@@ -75,7 +75,8 @@ FGD_STRIDE = 4
 JAW = frames.FACE['jawOpen']
 ARMS = [frames.BODY[f'{side}_{part}'] for side in frames.HAND_SIDES
         for part in ('shoulder', 'elbow', 'wrist')]
-BODY_FREE = ('bc', 'beats_per_s', 'l1div', 'jerk', 'bone_error_max', 'bone_frames_over_20',
+BODY_FREE = ('bc', 'self_shift', 'arm_speed', 'beats_per_s', 'l1div', 'jerk', 'bone_error_max',
+             'bone_frames_over_20',
              'rest_s', 'rest_reached')      # reference-free metrics of the body and hands
 # key, header, format, aggregation, description
 COLUMNS = (
@@ -85,6 +86,9 @@ COLUMNS = (
     ('jaw_r_gt', 'jaw r', '{:+.2f}', 'mean', 'Pearson r of jawOpen with the ground truth'),
     ('jaw_r_loudness', 'jaw~dB', '{:+.2f}', 'mean', 'Pearson r of jawOpen with loudness (dB)'),
     ('bc', 'BC', '{:.3f}', 'mean', 'beat consistency, sigma 0.1 s'),
+    ('self_shift', 'BC/shift', '{:.3f}', 'ratio',
+     'BC with its own speech / BC with the speech 1-5.5 s away (1 = chance)'),
+    ('arm_speed', 'arm m/s', '{:.3f}', 'mean', 'mean speed of the arm joints and hand keypoints'),
     ('beats_per_s', 'beats/s', '{:.2f}', 'mean', 'motion beats (arm speed minima) per second'),
     ('l1div', 'L1div', '{:.4f}', 'mean', 'L1 diversity (m)'),
     ('jerk', 'jerk', '{:.1f}', 'mean', 'mean jerk (m/s^3)'),
@@ -196,7 +200,9 @@ def clip_metrics(seq, clip, body_real=True):
     hands_w = np.repeat(conf['confidence_hands'], frames.N_HAND, axis=1)
     jaw_at = clip.jaw_frames()
     beats = metrics.motion_beats(seq)
-    bc_scores = metrics.beat_scores(beats, metrics.audio_onsets(clip.audio))
+    onsets = metrics.audio_onsets(clip.audio)
+    bc_scores = metrics.beat_scores(beats, onsets)
+    own, shifted = metrics.self_shift_scores(beats, onsets, t / seq.fps)
     rest, n_pauses = metrics.rest_times(seq.body, clip.loudness)
     bones = metrics.bone_length_error(seq.body)
     out = {
@@ -210,6 +216,9 @@ def clip_metrics(seq, clip, body_real=True):
                      if jaw_at.sum() >= 3 else None, float(jaw_at.sum())),
         'jaw_r_loudness': (metrics.pearson(seq.face[:, JAW], clip.loudness), t),
         'bc': (float(bc_scores.mean()) if bc_scores.size else None, bc_scores.size),
+        'self_shift': ((float(own.sum()), float(shifted.sum())) if own.size else None,
+                       own.size),
+        'arm_speed': (float(metrics.arm_speed(seq).mean()), t),
         'beats_per_s': (len(beats) * seq.fps / t, t),
         'l1div': (metrics.l1_diversity(points), t),
         'jerk': (metrics.mean_jerk(points, seq.fps), t - 3),
@@ -236,6 +245,9 @@ def aggregate(per_clip):
         elif how == 'mean':
             total = sum(w for _, w in pairs)
             out[key] = (sum(v * w for v, w in pairs) / total) if total > 0 else None
+        elif how == 'ratio':                         # pooled over beats: sum / sum
+            shifted = sum(v[1] for v, _ in pairs)
+            out[key] = sum(v[0] for v, _ in pairs) / shifted if shifted > 0 else None
     return out
 
 

@@ -26,6 +26,8 @@ the pooled motion beats), and rows
 
 * each model (the same generation as in the main tables),
 * ``mean pose`` (no motion beats, so no BC: it never moves),
+* ``teacher``: the training corpus's audio teacher (gesture_node.synth.motion, style
+  ``right_handed``) performing the speech itself: what the models were taught to do,
 * ``wrong audio``: real motion (the ground truth of the first DATA folder's clips whose arms
   are tracked, joined and repeated cyclically) laid under each speech file: how real motion
   that ignores this speech scores - the chance level of BC for this speech.
@@ -41,11 +43,19 @@ from gesture_node import frames
 from gesture_node import metrics
 from gesture_node import tables
 from gesture_node.errors import GestureError
+from gesture_node.synth import motion
 
 AUDIO_EXTENSIONS = ('.wav', '.flac', '.mp3', '.ogg')
+TEACHER = 'teacher'          # the row of the audio teacher's own motion on the speech
+TEACHER_STYLE = 'right_handed'
+TEACHER_SEED = 0
 COLUMNS = (
     ('bc', 'BC', '{:.3f}', 'beat consistency, sigma 0.1 s (pooled over motion beats)'),
     ('bc_ci', 'BC 95 % CI', '[{:.3f}, {:.3f}]', 'bootstrap interval of BC'),
+    ('self_shift', 'BC/shift', '{:.3f}',
+     'BC with its own speech / BC with the speech 1-5.5 s away (1 = chance)'),
+    ('self_shift_ci', 'BC/shift 95 % CI', '[{:.3f}, {:.3f}]',
+     'bootstrap interval of the self-shift ratio (over motion beats)'),
     ('motion_beats', 'beats', '{:d}', 'motion beats the BC averages over'),
     ('beats_per_s', 'beats/s', '{:.2f}', 'motion beats per second'),
     ('arm_speed', 'arm m/s', '{:.3f}', 'mean speed of the arm joints and hand keypoints'),
@@ -89,6 +99,13 @@ class SpeechClip:
         self.loudness = metrics.loudness_db(self.audio, len(self.mfcc))
 
 
+def teacher_motion(clip, index, style=TEACHER_STYLE):
+    """Return the audio teacher's own motion for a speech clip (gesture_node.synth.motion)."""
+    rng = np.random.default_rng([TEACHER_SEED, index])
+    return motion.perform(clip.audio, features.SAMPLE_RATE, len(clip.mfcc),
+                          motion.STYLES[style], 1.0, rng).sequence
+
+
 def wrong_audio_motion(real_sequences, lengths):
     """Cut real motion (joined, cyclic) into sequences of ``lengths`` frames, one after another."""
     joined = {k: np.concatenate([s.arrays()[k] for s in real_sequences])
@@ -104,7 +121,7 @@ def wrong_audio_motion(real_sequences, lengths):
 
 def sequence_metrics(sequences, speech):
     """Score ``sequences`` (one per speech clip) on ``speech``: the COLUMNS of one row."""
-    scores, beats, speed, div, jaw, bones = [], 0, [], [], [], []
+    scores, beats, speed, div, jaw, bones, own, shifted = [], 0, [], [], [], [], [], []
     rested, pauses = [], 0
     seconds = 0.0
     for seq, clip in zip(sequences, speech):
@@ -112,7 +129,11 @@ def sequence_metrics(sequences, speech):
         seq = seq.frames_between(0, t)
         times = metrics.motion_beats(seq)
         beats += len(times)
-        scores.append(metrics.beat_scores(times, metrics.audio_onsets(clip.audio)))
+        onsets = metrics.audio_onsets(clip.audio)
+        scores.append(metrics.beat_scores(times, onsets))
+        o, sh = metrics.self_shift_scores(times, onsets, t / seq.fps)
+        own.append(o)
+        shifted.append(sh)
         seconds += t / seq.fps
         speed.append(metrics.arm_speed(seq).mean())
         div.append(metrics.l1_diversity(metrics.keypoints(seq)))
@@ -123,7 +144,10 @@ def sequence_metrics(sequences, speech):
         rested, pauses = rested + found, pauses + n
         bones.append(metrics.bone_length_error(seq.body))
     pooled = np.concatenate(scores)
+    ratio, ratio_ci = metrics.self_shift_ratio(np.concatenate(own), np.concatenate(shifted))
     return {
+        'self_shift': ratio,
+        'self_shift_ci': ratio_ci,
         'bc': float(pooled.mean()) if pooled.size else None,
         'bc_ci': metrics.bootstrap_ci(pooled),
         'motion_beats': int(pooled.size),
@@ -154,6 +178,8 @@ def evaluate_speech(rows_models, paths, real_sequences, mean_pose, log=None):
         if log:
             log(f'speech: {name} done')
     rows['mean pose'] = sequence_metrics([mean_pose(len(c.mfcc)) for c in speech], speech)
+    rows[TEACHER] = sequence_metrics([teacher_motion(c, i) for i, c in enumerate(speech)],
+                                     speech)
     if real_sequences:
         motion = wrong_audio_motion(real_sequences, [len(c.mfcc) for c in speech])
         rows['wrong audio'] = sequence_metrics(motion, speech)
@@ -167,7 +193,7 @@ def format_table(report):
     def cell(key, fmt, value):
         if value is None:
             return '-'
-        return fmt.format(*value) if key == 'bc_ci' else fmt.format(value)
+        return fmt.format(*value) if key.endswith('_ci') else fmt.format(value)
     lines = tables.text_table(
         [header for _, header, _, _ in COLUMNS],
         [(name, [cell(key, fmt, row.get(key)) for key, _, fmt, _ in COLUMNS])

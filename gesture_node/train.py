@@ -209,15 +209,29 @@ def _clip_lengths(folders):
     return [(p, dataset_mod.clip_length(p)) for p in paths]
 
 
-def prepare_data(folders, cfg):
-    """Split the clips of ``folders`` and window them: (train, val or None, info dict)."""
+def prepare_data(folders, cfg, val_data=None):
+    """
+    Split the clips of ``folders`` and window them: (train, val or None, info, split).
+
+    ``val_data``: folder(s) whose clips are the whole validation split; ``folders`` then give
+    only train and test.
+    """
     d = cfg['data']
     lengths = _clip_lengths(folders)
     window = d['window']
     if all(n < window for _, n in lengths):
         raise GestureError(f'all {len(lengths)} clips in {", ".join(folders)} are shorter than '
                            f'a training window ({window} frames = {window / frames.FPS:.1f} s)')
-    splits = dataset_mod.split_lengths(lengths, d['val'], d['test'], d['split_seed'], window)
+    if val_data:
+        own = _clip_lengths(val_data)
+        if not any(n >= window for _, n in own):
+            raise GestureError(f'--val-data {" ".join(val_data)}: no clip of at least '
+                               f'{window} frames ({window / frames.FPS:.1f} s)')
+        splits = dataset_mod.split_lengths(lengths, 0.0, d['test'], d['split_seed'], window)
+        splits['val'] = [dataset_mod.Segment(p, 0, n) for p, n in own]
+    else:
+        splits = dataset_mod.split_lengths(lengths, d['val'], d['test'], d['split_seed'],
+                                           window)
     train = dataset_mod.WindowDataset(splits['train'], window, d['stride'],
                                       min_coverage=d['min_coverage'])
     val = (dataset_mod.WindowDataset(splits['val'], window, d['val_stride'],
@@ -238,6 +252,7 @@ def prepare_data(folders, cfg):
     metas = [c.meta for c in train.clips]
     info = {
         'folders': [os.path.abspath(f) for f in folders],
+        'val_folders': [os.path.abspath(f) for f in val_data or []],
         'clips': len(lengths),
         'minutes': sum(n for _, n in lengths) / frames.FPS / 60.0,
         'train_minutes': minutes(splits['train']),
@@ -589,11 +604,12 @@ def resolve_device(name):
 
 
 def train(data, run_dir, config=None, resume=False, init_model=None, device='cpu', seed=None,
-          iterations=None, progress=None, threads=None):
+          iterations=None, progress=None, threads=None, val=None, test=None, val_data=None):
     """
     Train (or with ``resume`` continue) the run in ``run_dir`` on the dataset folders ``data``.
 
-    ``config``: a YAML path or None (DEFAULTS); ``seed`` and ``iterations`` override it.
+    ``config``: a YAML path or None (DEFAULTS); ``seed``, ``iterations`` and the split
+    fractions ``val`` / ``test`` override it; ``val_data``: validation folder(s).
     ``threads``: torch CPU threads (None: torch's default). ``progress``: None shows the bar
     on a terminal only, True always, False never.
     Returns a dict: iteration, interrupted (a signal stopped it), losses (last train
@@ -622,8 +638,18 @@ def train(data, run_dir, config=None, resume=False, init_model=None, device='cpu
             raise GestureError(f'{run_dir} already holds a training run: pass --resume to '
                                f'continue it, or choose another -o')
         cfg = load_config(config, seed=seed, iterations=iterations)
-
-    train_data, val_data, data_info, split_json = prepare_data(data, cfg)
+        split = {k: v for k, v in (('val', val), ('test', test)) if v is not None}
+        if split:
+            cfg = _merge(cfg, {'data': split}, 'the command line')
+            check_config(cfg, 'the command line')
+    if resume and (val is not None or test is not None or val_data):
+        raise GestureError('--resume continues RUN on its own split: drop --val / --test / '
+                           '--val-data')
+    val_folders = ([val_data] if isinstance(val_data, (str, os.PathLike))
+                   else [os.fspath(v) for v in val_data or []])
+    if resume:
+        val_folders = state['data_info'].get('val_folders', [])
+    train_data, val_data, data_info, split_json = prepare_data(data, cfg, val_folders)
     init_states = (None, None)
     if state is not None:
         stats = stats_from_json(state['stats'])
@@ -820,13 +846,20 @@ def add_arguments(parser):
                         help='total iterations (overrides the config; with --resume, extends)')
     parser.add_argument('--threads', type=int,
                         help="torch CPU threads (default: torch's choice, one per core)")
+    parser.add_argument('--val', type=float, metavar='FRACTION',
+                        help='share of the frames held out for validation (default 0.1)')
+    parser.add_argument('--test', type=float, metavar='FRACTION',
+                        help='share of the frames held out for testing (default 0.1; 0: none)')
+    parser.add_argument('--val-data', nargs='+', metavar='FOLDER',
+                        help='validation clips from these folders instead of a share of DATA')
 
 
 def main(args):
     """Run ``gesture train`` with parsed ``args``; KeyboardInterrupt after a signal."""
     result = train(args.data, args.output, config=args.config, resume=args.resume,
                    init_model=args.init_model, device=args.device, seed=args.seed,
-                   iterations=args.iterations, threads=args.threads)
+                   iterations=args.iterations, threads=args.threads, val=args.val,
+                   test=args.test, val_data=args.val_data)
     if result['interrupted']:
         raise KeyboardInterrupt
     val = result['val']

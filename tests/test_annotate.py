@@ -718,3 +718,29 @@ def test_preview_and_face_geometry_and_segments(oliver_2s, tmp_path, monkeypatch
     assert any(s['codec_type'] == 'audio' for s in streams)
     printed = capsys.readouterr().out
     assert 'oliver2s' in printed and 'frames/s' in printed
+
+
+def test_a_short_video_trains_a_model_that_generates(tmp_path):
+    """What a new user does: annotate 7 s of video, fine-tune a few iterations, export, use."""
+    pytest.importorskip('mediapipe')
+    pytest.importorskip('torch')
+    if not HAS_FFMPEG:
+        pytest.skip('ffmpeg/ffprobe not on PATH')
+    from gesture_node import cli
+    video = shared_file('video/oliver_half.mp4')
+    data, run = tmp_path / 'data', tmp_path / 'run'
+    batch.main(_args(str(video), '-o', str(data), '--face-model',
+                     str(shared_file(FACE_MODEL)), '--licence', 'test material'))
+    (clip_path,) = clips.clip_paths(str(data))
+    assert len(clips.load_clip(clip_path).sequence) >= 64       # one training window
+    cli.main(['train', str(data), '-o', str(run), '--init-model', 'models/default.onnx',
+              '--iterations', '2', '--threads', '1', '--val', '0', '--test', '0'])
+    model = tmp_path / 'mine.onnx'
+    cli.main(['export', str(run), '-o', str(model), '--checkpoint', 'last'])
+    card = json.loads(model.with_suffix('.json').read_text())
+    assert card['training']['clips'] == 1 and card['training']['val_minutes'] == 0
+    out = tmp_path / 'gestures.npz'
+    cli.main(['generate', str(video), '-o', str(out), '--model', str(model)])
+    with np.load(out) as z:
+        assert z['body'].shape[1:] == (frames.N_BODY, 3) and np.isfinite(z['body']).all()
+        assert abs(len(z['body']) - len(clips.load_clip(clip_path).sequence)) <= 2

@@ -305,3 +305,16 @@ def test_dataset_info_and_cli(tmp_path, capsys):
     assert 'unreadable: ' in capsys.readouterr().out
     with pytest.raises(GestureError, match='no such dataset folder'):
         dataset.dataset_info(str(tmp_path / 'missing'))
+
+
+def test_little_data_still_splits():
+    """One 42 s video (626 frames), or three: val and test come off the end of the longest."""
+    window = dataset.WINDOW
+    for lengths in ([626], [626, 626, 626], [400, 90, 70]):
+        named = [(f'v{i}.npz', n) for i, n in enumerate(lengths)]
+        splits = dataset.split_lengths(named, val=0.1, test=0.1)
+        check_split(named, splits, window, 0.1, 0.1)
+    with pytest.raises(GestureError, match=r'at least 320 frames \(21.3 s\).*--val-data'):
+        dataset.split_lengths([('a.npz', 300)], val=0.1, test=0.1)
+    only_test = dataset.split_lengths([('a.npz', 300)], val=0.0, test=0.1)
+    assert only_test['val'] == [] and only_test['test']

@@ -382,13 +382,19 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
     assert report['files'] == ['speech_0', 'speech_1', 'speech_2']
     assert abs(report['seconds'] - 24.0) < 0.2
     rows = report['rows']
-    assert list(rows) == ['tiny', evaluate.MEAN_POSE, evaluate.WRONG_AUDIO]
+    assert list(rows) == ['tiny', evaluate.MEAN_POSE, speech_eval.TEACHER, evaluate.WRONG_AUDIO]
+    assert 'BC/shift 95 % CI' in printed
     still = rows[evaluate.MEAN_POSE]
+    assert still['self_shift'] is None and still['self_shift_ci'] is None
     assert still['bc'] is None and still['motion_beats'] == 0 and still['arm_speed'] == 0.0
     wrong = rows[evaluate.WRONG_AUDIO]           # the eval clips' real, moving motion
     assert wrong['motion_beats'] > 10 and wrong['arm_speed'] > 0.05
     low, high = wrong['bc_ci']
     assert low <= wrong['bc'] <= high and high - low < 0.5
+    low, high = wrong['self_shift_ci']
+    assert low <= wrong['self_shift'] <= high
+    teacher = rows[speech_eval.TEACHER]          # exact bone lengths by forward kinematics
+    assert teacher['bone_frames_over_20'] == 0.0
     assert still['rest_in_time'] == still['rest_reached'] == 1.0     # it never left rest
     for row in rows.values():
         assert 0.0 <= row['rest_in_time'] <= row['rest_reached'] <= 1.0

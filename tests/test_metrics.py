@@ -207,3 +207,25 @@ def test_frechet_distance_is_symmetric_and_non_negative(seed, dim, n):
     b = rng.standard_normal((n + 3, dim)) * rng.uniform(0.1, 3) + rng.uniform(-1, 1, dim)
     ab, ba = metrics.frechet_distance(a, b), metrics.frechet_distance(b, a)
     assert ab >= 0 and ab == pytest.approx(ba, rel=1e-6, abs=1e-9)
+
+
+def test_self_shift_ratio_is_one_for_motion_that_ignores_the_speech():
+    rng = np.random.default_rng(4)
+    duration = 60.0
+    audio = np.sort(rng.uniform(0, duration, 240))            # 4 onsets per second
+    on_time = audio[::3] + rng.normal(0, 0.02, audio[::3].size)
+    own, shifted = metrics.self_shift_scores(on_time, audio, duration)
+    ratio, (low, high) = metrics.self_shift_ratio(own, shifted)
+    assert own.size == on_time.size and low <= ratio <= high
+    assert ratio > 1.2 and low > 1.1
+    in_time = ratio
+    ignoring = rng.uniform(0, duration, 80)
+    ratio, (low, high) = metrics.self_shift_ratio(*metrics.self_shift_scores(
+        ignoring, audio, duration))
+    assert low < 1.0 < high and 0.85 < ratio < 1.15
+    # more motion beats everywhere does not help: both terms rise together
+    dense = np.concatenate([on_time, rng.uniform(0, duration, 400)])
+    dense_ratio = metrics.self_shift_ratio(*metrics.self_shift_scores(dense, audio, duration))[0]
+    assert dense_ratio < 1.0 + 0.5 * (in_time - 1.0)
+    assert metrics.self_shift_ratio(*metrics.self_shift_scores([], audio, duration)) == (None,
+                                                                                         None)

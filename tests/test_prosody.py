@@ -30,7 +30,8 @@ SHARED = os.path.join(os.path.dirname(__file__), '..', '..', 'shared', 'data')
 
 
 def syllables(times, accented, rate=RATE, length=0.16):
-    """Voiced 'syllables' (5-harmonic tones in raised-cosine envelopes) starting at ``times``.
+    """
+    Voiced 'syllables' (5-harmonic tones in raised-cosine envelopes) starting at ``times``.
 
     Accented ones are 8 dB louder, 4 semitones higher and 60 % longer.
     """

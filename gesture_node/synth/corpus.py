@@ -218,7 +218,7 @@ def make_clip(seed, index, target_s):
 
 
 def _stress_check(performance, phonemes):
-    """(detected prominent, espeak-ng primary-stressed vowels, matched within 50 ms)."""
+    """Count (prominent found, espeak-ng primary-stressed vowels, matches within 50 ms)."""
     stressed = [(p.start, p.end) for p in phonemes if p.stress == 2 and visemes.is_vowel(p.name)]
     if not stressed:
         return None
@@ -228,7 +228,7 @@ def _stress_check(performance, phonemes):
 
 
 def _finish_clip(performance, audio, rng, style, body_scale, meta, summary):
-    """The Clip (audio heard through a random recording chain) and its summary."""
+    """Return the Clip (audio heard through a random recording chain) and its summary."""
     seq = performance.sequence
     n_frames = len(seq)
     loud = prosody.loudness_envelope(audio, SAMPLE_RATE, n_frames)

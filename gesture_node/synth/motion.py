@@ -47,9 +47,9 @@ speech's own timing. All numbers below are module constants and go into dataset.
   the f0 contour of an autocorrelation pitch tracker more than 2 semitones above the clip's
   median, at most one per 0.5 s; per-phrase tilt and turn; brows rise on accents.
 * Face: visemes (gesture_node.synth.visemes) when the phonemes are known (jawOpen 0.55 x
-  the viseme jaw + 0.45 x the loudness envelope), else the jaw follows the loudness alone; blinks are a Poisson process
-  (``blink_rate`` per minute, 150 ms each, closing 50 ms, opening 100 ms); a per-clip smile
-  with slow drift; gaze saccades every 0.8-3 s.
+  the viseme jaw + 0.45 x the loudness envelope), else the jaw follows the loudness alone;
+  blinks are a Poisson process (``blink_rate`` per minute, 150 ms each, closing 50 ms,
+  opening 100 ms); a per-clip smile with slow drift; gaze saccades every 0.8-3 s.
 """
 
 from dataclasses import dataclass
@@ -247,13 +247,13 @@ def _choose_beats(prominent, loudness, t, style, rng):
 
 
 def _latest(onsets, lo, hi, default):
-    """The last syllable onset in [lo, hi], else ``default``."""
+    """Return the last syllable onset in [lo, hi], else ``default``."""
     inside = onsets[(onsets >= lo) & (onsets <= hi)]
     return float(inside[-1]) if inside.size else float(default)
 
 
 def _first(onsets, lo, hi, default):
-    """The first syllable onset in [lo, hi], else ``default``."""
+    """Return the first syllable onset in [lo, hi], else ``default``."""
     inside = onsets[(onsets >= lo) & (onsets <= hi)]
     return float(inside[0]) if inside.size else float(default)
 

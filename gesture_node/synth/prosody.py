@@ -47,7 +47,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
-from gesture_node import audio, features, frames, metrics
+from gesture_node import audio as audio_io
+from gesture_node import features, frames, metrics
 
 HOP_S = 0.01
 WINDOW_S = 0.025
@@ -90,7 +91,7 @@ class Prosody:
 
     @property
     def prominent(self):
-        """The prominent nuclei."""
+        """Return the prominent nuclei."""
         return [n for n in self.nuclei if n.prominent]
 
 
@@ -272,8 +273,8 @@ def analyse(audio, rate):
     level, f0, voiced = level[:n], f0[:n], voiced[:n]
     intervals = activity(level)
     found = nuclei(level, f0, voiced, intervals,
-                   x if rate == features.SAMPLE_RATE else audio.resample(x, rate,
-                                                                         features.SAMPLE_RATE))
+                   x if rate == features.SAMPLE_RATE
+                   else audio_io.resample(x, rate, features.SAMPLE_RATE))
     # speech has syllables: activity without any (noise, a door) is not a phrase
     intervals = [(a, b) for a, b in intervals if any(a <= n.peak <= b for n in found)]
     return Prosody(x.size / rate, intervals, found, pitch_accents(f0, voiced), f0, voiced)

@@ -53,7 +53,7 @@ TIMEOUT_S = 120
 
 
 def espeak_voices():
-    """The espeak-ng voices: English accents x variants, and the other languages."""
+    """List the espeak-ng voices: English accents x variants, and the other languages."""
     english = [a + ('+' + v if v else '') for a in speech.ACCENTS for v in speech.VARIANTS]
     return ['espeak:' + v for v in english + list(ESPEAK_LANGUAGES)]
 
@@ -150,9 +150,9 @@ def perturb(x, rate, perturbation):
     speed = perturbation['vocal_tract']
     cents = 100.0 * perturbation['pitch_semitones'] - 1200.0 * np.log2(speed)
     raw = ['-t', 'f32', '-r', str(rate), '-c', '1']
-    command = (['sox', '-q', '-D'] + raw + ['-'] + raw + ['-', 'speed', f'{speed:.5f}',
-               'pitch', f'{cents:.2f}', 'tempo', '-s', f'{perturbation["tempo"]:.5f}',
-               'rate', str(rate)])
+    effects = ['speed', f'{speed:.5f}', 'pitch', f'{cents:.2f}', 'tempo', '-s',
+               f'{perturbation["tempo"]:.5f}', 'rate', str(rate)]
+    command = ['sox', '-q', '-D'] + raw + ['-'] + raw + ['-'] + effects
     try:
         result = subprocess.run(command, input=np.asarray(x, '<f4').tobytes(),
                                 capture_output=True, timeout=TIMEOUT_S)
@@ -165,5 +165,5 @@ def perturb(x, rate, perturbation):
 
 
 def to_training_rate(utterance, rate):
-    """The utterance's audio resampled to ``rate``."""
+    """Return the utterance's audio resampled to ``rate``."""
     return audio_io.resample(utterance.audio, utterance.sample_rate, rate)
