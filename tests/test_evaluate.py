@@ -27,6 +27,7 @@ import soundfile
 from conftest import shared_file
 from gesture_node import frames
 from gesture_node import skeleton
+from gesture_node.audio import analysis
 from gesture_node.audio import features
 from gesture_node.data import clips
 from gesture_node.errors import GestureError
@@ -67,7 +68,7 @@ def speech_like_clip(seconds, seed, licence=LICENCE):
             -np.arange(m) / (0.1 * SR))[:n - i]
         t += rng.uniform(0.4, 1.2) + (rng.uniform(1.0, 2.0) if rng.random() < 0.2 else 0.0)
     t_frames = features.num_frames(n)
-    loud = np.clip((metrics.loudness_db(audio, t_frames) + 60.0) / 40.0, 0.0, 1.0)
+    loud = np.clip((analysis.loudness_db(audio, t_frames) + 60.0) / 40.0, 0.0, 1.0)
     envelope = np.convolve(loud, np.ones(4) / 4, mode='same')
     seq = skeleton.rest_sequence(t_frames)
     body, hands, face = seq.body.copy(), seq.hands.copy(), seq.face.copy()
@@ -382,13 +383,20 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
     assert report['files'] == ['speech_0', 'speech_1', 'speech_2']
     assert abs(report['seconds'] - 24.0) < 0.2
     rows = report['rows']
-    assert list(rows) == ['tiny', evaluation.MEAN_POSE, evaluation.WRONG_AUDIO]
+    assert list(rows) == ['tiny', evaluation.MEAN_POSE, speech_eval.TEACHER,
+                          evaluation.WRONG_AUDIO]
+    assert 'BC/shift 95 % CI' in printed
     still = rows[evaluation.MEAN_POSE]
+    assert still['self_shift'] is None and still['self_shift_ci'] is None
     assert still['bc'] is None and still['motion_beats'] == 0 and still['arm_speed'] == 0.0
     wrong = rows[evaluation.WRONG_AUDIO]           # the eval clips' real, moving motion
     assert wrong['motion_beats'] > 10 and wrong['arm_speed'] > 0.05
     low, high = wrong['bc_ci']
     assert low <= wrong['bc'] <= high and high - low < 0.5
+    low, high = wrong['self_shift_ci']
+    assert low <= wrong['self_shift'] <= high
+    teacher = rows[speech_eval.TEACHER]          # exact bone lengths by forward kinematics
+    assert teacher['bone_frames_over_20'] == 0.0
     assert still['rest_in_time'] == still['rest_reached'] == 1.0     # it never left rest
     for row in rows.values():
         assert 0.0 <= row['rest_in_time'] <= row['rest_reached'] <= 1.0

@@ -20,6 +20,7 @@ import pathlib
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = REPO / 'gesture_node'
 ROS_ONLY = ('rclpy', 'launch', 'launch_ros')
+COMMANDS = ('gesture_node.cli', 'gesture_node.demo')   # top-level modules above the subpackages
 
 
 def module_name(path):
@@ -109,6 +110,26 @@ def test_no_module_of_the_package_imports_itself_back():
     assert len(graph) > 50 and graph['gesture_node.ros.run']
     found = cycles(graph)
     assert not found, 'import cycles: ' + '; '.join(' <-> '.join(c) for c in found)
+
+
+def part(module):
+    """Return the subpackage a module belongs to, or '' for the package's top level."""
+    parts = module.split('.')
+    return parts[1] if len(parts) > 2 else ''
+
+
+def test_subpackages_depend_on_each_other_one_way():
+    """No cycle between subpackages; the top-level foundation imports none of them."""
+    graph = import_graph()
+    parts = {}
+    for module, imported in graph.items():
+        if module in COMMANDS:
+            continue
+        parts.setdefault(part(module), set()).update(
+            part(i) for i in imported if part(i) != part(module))
+    assert not parts[''], f'the foundation imports subpackages: {sorted(parts[""])}'
+    found = cycles(parts)
+    assert not found, 'subpackage cycles: ' + '; '.join(' <-> '.join(c) for c in found)
 
 
 def test_rclpy_and_launch_are_imported_only_under_gesture_node_ros():

@@ -20,6 +20,7 @@ import pytest
 
 from gesture_node import frames
 from gesture_node import skeleton
+from gesture_node.audio import analysis
 from gesture_node.evaluate import metrics
 
 SR = 16000
@@ -72,28 +73,28 @@ def test_masked_l2_is_the_weighted_mse_of_face_frames():
 
 def test_pearson_known_values_and_undefined_cases():
     a = np.arange(10.0)
-    assert metrics.pearson(a, 3 * a + 1) == pytest.approx(1.0)
-    assert metrics.pearson(a, -a) == pytest.approx(-1.0)
-    assert metrics.pearson(np.array([1.0, -1, 1, -1]), np.array([1.0, 1, -1, -1])) == 0.0
-    assert metrics.pearson(a, np.ones(10)) is None
-    assert metrics.pearson(a[:2], a[:2]) is None
+    assert analysis.pearson(a, 3 * a + 1) == pytest.approx(1.0)
+    assert analysis.pearson(a, -a) == pytest.approx(-1.0)
+    assert analysis.pearson(np.array([1.0, -1, 1, -1]), np.array([1.0, 1, -1, -1])) == 0.0
+    assert analysis.pearson(a, np.ones(10)) is None
+    assert analysis.pearson(a[:2], a[:2]) is None
 
 
 def test_loudness_of_a_sine_and_of_silence():
     t = np.arange(2 * SR) / SR
     x = 0.5 * np.sin(2 * np.pi * 300 * t)
     x[SR:] = 0.0
-    db = metrics.loudness_db(x, 30)
+    db = analysis.loudness_db(x, 30)
     assert db[2:13] == pytest.approx(20 * np.log10(0.5 / np.sqrt(2)), abs=0.05)
-    assert np.all(db[17:] == metrics.LOUDNESS_FLOOR_DB)
+    assert np.all(db[17:] == analysis.LOUDNESS_FLOOR_DB)
 
 
 def test_onsets_of_noise_bursts_are_found_on_time():
     times = np.arange(0.4, 5.6, 0.8)
-    onsets = metrics.audio_onsets(bursts(times, 6.0))
+    onsets = analysis.audio_onsets(bursts(times, 6.0))
     assert len(onsets) == len(times)
     assert np.abs(onsets - times).max() <= 0.015
-    assert metrics.audio_onsets(np.zeros(SR)).size == 0
+    assert analysis.audio_onsets(np.zeros(SR)).size == 0
 
 
 @pytest.mark.parametrize('first', [0.4, 0.43])
@@ -122,7 +123,7 @@ def test_bc_is_one_when_motion_minima_coincide_with_onsets():
     audio = bursts(onsets, 6.0)
     synced = metrics.motion_beats(moving_sequence(90, 0.4, 0.8))
     shifted = metrics.motion_beats(moving_sequence(90, 0.8, 0.8))   # half a period late
-    on = metrics.audio_onsets(audio)
+    on = analysis.audio_onsets(audio)
     assert metrics.beat_consistency(synced, on) > 0.98
     assert metrics.beat_consistency(shifted, on) < 0.01
 
@@ -207,3 +208,25 @@ def test_frechet_distance_is_symmetric_and_non_negative(seed, dim, n):
     b = rng.standard_normal((n + 3, dim)) * rng.uniform(0.1, 3) + rng.uniform(-1, 1, dim)
     ab, ba = metrics.frechet_distance(a, b), metrics.frechet_distance(b, a)
     assert ab >= 0 and ab == pytest.approx(ba, rel=1e-6, abs=1e-9)
+
+
+def test_self_shift_ratio_is_one_for_motion_that_ignores_the_speech():
+    rng = np.random.default_rng(4)
+    duration = 60.0
+    audio = np.sort(rng.uniform(0, duration, 240))            # 4 onsets per second
+    on_time = audio[::3] + rng.normal(0, 0.02, audio[::3].size)
+    own, shifted = metrics.self_shift_scores(on_time, audio, duration)
+    ratio, (low, high) = metrics.self_shift_ratio(own, shifted)
+    assert own.size == on_time.size and low <= ratio <= high
+    assert ratio > 1.2 and low > 1.1
+    in_time = ratio
+    ignoring = rng.uniform(0, duration, 80)
+    ratio, (low, high) = metrics.self_shift_ratio(*metrics.self_shift_scores(
+        ignoring, audio, duration))
+    assert low < 1.0 < high and 0.85 < ratio < 1.15
+    # more motion beats everywhere does not help: both terms rise together
+    dense = np.concatenate([on_time, rng.uniform(0, duration, 400)])
+    dense_ratio = metrics.self_shift_ratio(*metrics.self_shift_scores(dense, audio, duration))[0]
+    assert dense_ratio < 1.0 + 0.5 * (in_time - 1.0)
+    assert metrics.self_shift_ratio(*metrics.self_shift_scores([], audio, duration)) == (None,
+                                                                                         None)

@@ -23,23 +23,16 @@ measure (all weights 0, a constant signal, no beats) is None, never a made-up nu
   absolute coordinate error in metres, tracker-lost keypoints excluded.
 * ``masked_l2``: face L2 = sum_{t,k} w_t (p_tk - g_tk)^2 / (52 sum_t w_t): mean squared error
   of the blendshape weights, ``confidence_face``-masked.
-* ``pearson``: r = cov(a, b) / (std(a) std(b)). Lip sync: r of the predicted ``jawOpen`` with
-  the ground-truth jaw, and with ``loudness_db``: 20 log10 RMS of the audio in a 1/15 s window
-  centred on each frame (frame k at sample round(k 16000 / 15)), floored at -60 dBFS (the
-  audio is loudness-normalised to -20 dBFS of active speech, so the floor is deep silence).
+* Lip sync: ``analysis.pearson`` r of the predicted ``jawOpen`` with the ground-truth jaw and
+  with ``analysis.loudness_db`` (:mod:`gesture_node.audio.analysis`).
 * ``beat_consistency`` (BC): motion beats m_i = local minima of the mean speed of the 6 arm
   joints (shoulders, elbows, wrists) and the 42 hand keypoints (central differences, minima of
   prominence >= 0.02 m/s, refined to sub-frame time by a parabola through three samples);
-  audio beats a_j = spectral-flux onsets of the 16 kHz audio (``audio_onsets``).
+  audio beats a_j = spectral-flux onsets of the 16 kHz audio (``analysis.audio_onsets``).
   BC = mean_i exp(-min_j (m_i - a_j)^2 / (2 sigma^2)), sigma = 0.1 s: the variant of Li et al.
   (AIST++, ICCV 2021), averaging over the motion beats, so motion that stops only where
   speech has no onset scores low. (Averaging over the audio onsets instead rewards motion that
   has minima everywhere.) None without motion beats or audio onsets.
-* ``audio_onsets``: |STFT| (512-sample Hann window, 160-sample = 10 ms hop, frames centred),
-  log-compressed log(1 + 1000 |X|); spectral flux = sum over bins of the positive increase from
-  the previous frame, scaled to max 1; a frame is an onset when it is the maximum within
-  ±30 ms, exceeds the mean within ±100 ms by 0.07, and is at least 100 ms after the previous
-  onset (the peak picking of Böck et al. 2012, as librosa's onset_detect).
 * ``l1_diversity`` (L1div, Li et al., Audio2Gestures, ICCV 2021): mean_{t,j,c} |x_tjc - x̄_jc|
   with x̄ the clip's mean pose, over the body and hand keypoints: how far the motion moves
   away from its average pose (0 for a constant pose).
@@ -52,6 +45,12 @@ measure (all weights 0, a constant signal, no beats) is None, never a made-up nu
   follow speech; for each, the time from the pause's first frame until the body's mean joint
   distance to ``skeleton.rest_body()`` is below 0.05 m. A pause that ends (or a clip that ends)
   before that gives no time and counts as not reached.
+* ``self_shift_scores`` / ``self_shift_ratio``: BC of the motion against its own speech
+  divided by the mean BC of the same motion beats shifted in time by ±1, ±1.5, ... ±5.5 s
+  (``SELF_SHIFTS_S``, cyclically within the clip) against the same speech. 1.0 = chance: the
+  motion is no more in time with its speech than with speech seconds away; it cannot be
+  raised by adding motion beats everywhere (that raises both terms). Pooled over clips by
+  summing per-beat scores; the bootstrap resamples motion beats.
 * ``bootstrap_ci``: percentile bootstrap (2000 resamples, seed 0) of a mean, e.g. BC over
   pooled motion beats: the interval that says whether two BC values differ at all.
 * ``frechet_distance`` (FGD with motion-encoder features, Yoon et al. 2020):
@@ -63,22 +62,15 @@ from scipy.signal import find_peaks
 
 from gesture_node import frames
 from gesture_node import skeleton
-from gesture_node.audio import features
 
 BC_SIGMA = 0.1                  # s, beat consistency tolerance
+SELF_SHIFTS_S = tuple(0.5 * k for k in range(2, 12))   # 1.0 .. 5.5 s, the self-shift ratio
 BEAT_PROMINENCE = 0.02          # m/s, smallest speed dip that counts as a motion beat
-LOUDNESS_FLOOR_DB = -60.0
 SILENCE_DB = -45.0              # quieter frames are silence (speech is at -20 dBFS)
 MIN_PAUSE_S = 0.5
 REST_EPSILON = 0.05             # m, mean body-joint distance that counts as "at rest"
 REST_TARGET_S = 0.5             # the product target: at rest within 0.5 s of a pause's start
 BONE_TOLERANCE = 0.2            # the product target: no bone more than 20 % off
-ONSET_N_FFT = 512
-ONSET_HOP = 160                 # 10 ms at 16 kHz
-ONSET_MAX_S = 0.03
-ONSET_AVG_S = 0.1
-ONSET_WAIT_S = 0.1
-ONSET_DELTA = 0.07
 ARM_JOINTS = tuple(frames.BODY[f'{side}_{joint}'] for side in frames.HAND_SIDES
                    for joint in ('shoulder', 'elbow', 'wrist'))
 
@@ -107,68 +99,6 @@ def masked_l2(pred, true, weights):
     if total <= 0:
         return None
     return float((w[:, None] * (pred - true) ** 2).sum() / total)
-
-
-def pearson(a, b):
-    """Pearson correlation of two equal-length signals; None if shorter than 3 or constant."""
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    if a.shape != b.shape or a.ndim != 1:
-        raise ValueError(f'pearson: shapes {a.shape} and {b.shape} differ or are not 1-D')
-    if a.size < 3:
-        return None
-    a, b = a - a.mean(), b - b.mean()
-    norm = np.sqrt((a * a).sum() * (b * b).sum())
-    if norm <= 1e-12 * max(a.size, 1):
-        return None
-    return float((a * b).sum() / norm)
-
-
-def loudness_db(audio_16k, n_frames):
-    """RMS level (dBFS) of mono 16 kHz audio in a 1/15 s window on each of ``n_frames`` frames."""
-    x = np.asarray(audio_16k, np.float64)
-    c = np.concatenate([[0.0], np.cumsum(x * x)])
-    centres = features.frame_centres(n_frames)
-    half = features.SAMPLE_RATE // (2 * frames.FPS)
-    lo = np.clip(centres - half, 0, x.size)
-    hi = np.clip(centres + half, 0, x.size)
-    rms = np.sqrt((c[hi] - c[lo]) / np.maximum(hi - lo, 1))
-    return 20.0 * np.log10(np.maximum(rms, 10.0 ** (LOUDNESS_FLOOR_DB / 20.0)))
-
-
-def onset_strength(audio_16k):
-    """Spectral flux of mono 16 kHz audio, one value per 10 ms hop (frame i at i * 10 ms)."""
-    x = np.asarray(audio_16k, np.float64)
-    half = ONSET_N_FFT // 2
-    padded = np.concatenate([np.zeros(half), x, np.zeros(half)])
-    n = 1 + x.size // ONSET_HOP
-    starts = np.arange(n) * ONSET_HOP
-    window = np.hanning(ONSET_N_FFT + 2)[1:-1]
-    windows = padded[starts[:, None] + np.arange(ONSET_N_FFT)] * window
-    spectrum = np.log1p(1000.0 * np.abs(np.fft.rfft(windows, axis=1)) / window.sum())
-    flux = np.zeros(n)
-    flux[1:] = np.maximum(spectrum[1:] - spectrum[:-1], 0.0).sum(axis=1)
-    peak = flux.max(initial=0.0)
-    return flux / peak if peak > 0 else flux
-
-
-def audio_onsets(audio_16k):
-    """Onset times (s) of mono 16 kHz audio: peak-picked spectral flux (see module docstring)."""
-    flux = onset_strength(audio_16k)
-    hop_s = ONSET_HOP / features.SAMPLE_RATE
-    w_max, w_avg, wait = (int(round(s / hop_s))
-                          for s in (ONSET_MAX_S, ONSET_AVG_S, ONSET_WAIT_S))
-    onsets, last = [], -wait - 1
-    for i in range(1, flux.size):
-        if flux[i] <= 0 or i - last <= wait:
-            continue
-        lo, hi = max(0, i - w_max), min(flux.size, i + w_max + 1)
-        if flux[i] < flux[lo:hi].max():
-            continue
-        avg = flux[max(0, i - w_avg):min(flux.size, i + w_avg + 1)].mean()
-        if flux[i] >= avg + ONSET_DELTA:
-            onsets.append(i * hop_s)
-            last = i
-    return np.array(onsets)
 
 
 def arm_speed(seq):
@@ -208,6 +138,39 @@ def beat_consistency(motion_times, audio_times, sigma=BC_SIGMA):
     """BC = mean of :func:`beat_scores`; None without motion beats or audio beats."""
     scores = beat_scores(motion_times, audio_times, sigma)
     return float(scores.mean()) if scores.size else None
+
+
+def self_shift_scores(motion_times, audio_times, duration, shifts=SELF_SHIFTS_S,
+                      sigma=BC_SIGMA):
+    """
+    Per motion beat: (its BC score, its mean BC score over the time shifts), two (n,) arrays.
+
+    ``duration`` (s) is the clip's length: shifted beats wrap around it.
+    """
+    m = np.asarray(motion_times, np.float64).reshape(-1)
+    own = beat_scores(m, audio_times, sigma)
+    if own.size == 0 or duration <= 0:
+        return np.zeros(0), np.zeros(0)
+    offsets = np.concatenate([shifts, -np.asarray(shifts)])
+    shifted = np.stack([beat_scores((m + s) % duration, audio_times, sigma) for s in offsets])
+    return own, shifted.mean(axis=0)
+
+
+def self_shift_ratio(own, shifted, n=2000, level=0.95, seed=0):
+    """
+    Ratio sum(own) / sum(shifted) of per-beat scores and its bootstrap interval over beats.
+
+    Return (ratio, (low, high)); (None, None) without beats or when the shifted sum is 0.
+    """
+    own, shifted = np.asarray(own, np.float64), np.asarray(shifted, np.float64)
+    if own.size == 0 or shifted.sum() <= 0:
+        return None, None
+    rng = np.random.default_rng(seed)
+    index = rng.integers(0, own.size, (n, own.size))
+    ratios = own[index].sum(axis=1) / np.maximum(shifted[index].sum(axis=1), 1e-12)
+    tail = 50.0 * (1.0 - level)
+    return (float(own.sum() / shifted.sum()),
+            (float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100.0 - tail))))
 
 
 def l1_diversity(points):

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from gesture_node import frames
-from gesture_node.evaluate import metrics
+from gesture_node.audio import analysis
 
 MAX_LAG_S = 1.0
 STEP_S = 0.01
-WINDOW_S = 1.0 / frames.FPS      # loudness window, as metrics.loudness_db
+WINDOW_S = 1.0 / frames.FPS      # loudness window, as analysis.loudness_db
 MIN_SECONDS = 4.0
 MAX_R_AT_ZERO = 0.0
 MIN_GAIN = 0.3
@@ -79,7 +79,7 @@ def loudness_at(speech, rate, times, window=WINDOW_S):
     lo = np.clip(np.round((np.asarray(times) - half) * rate).astype(np.int64), 0, x.size)
     hi = np.clip(np.round((np.asarray(times) + half) * rate).astype(np.int64), 0, x.size)
     rms = np.sqrt((c[hi] - c[lo]) / np.maximum(hi - lo, 1))
-    return 20.0 * np.log10(np.maximum(rms, 10.0 ** (metrics.LOUDNESS_FLOOR_DB / 20.0)))
+    return 20.0 * np.log10(np.maximum(rms, 10.0 ** (analysis.LOUDNESS_FLOOR_DB / 20.0)))
 
 
 def lag_curve(times, jaw, speech, rate, max_lag=MAX_LAG_S, step=STEP_S):
@@ -96,7 +96,7 @@ def lag_curve(times, jaw, speech, rate, max_lag=MAX_LAG_S, step=STEP_S):
     use = np.isfinite(jaw) & (times - max_lag >= 0.0) & (times + max_lag <= duration)
     r = np.full(len(lags), np.nan)
     for i, lag in enumerate(lags):
-        value = metrics.pearson(jaw[use], loudness_at(speech, rate, times[use] + lag))
+        value = analysis.pearson(jaw[use], loudness_at(speech, rate, times[use] + lag))
         if value is not None:
             r[i] = value
     return lags, r, use

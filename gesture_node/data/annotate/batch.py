@@ -63,6 +63,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gesture_node import frames
+from gesture_node.audio import analysis
 from gesture_node.audio import features
 from gesture_node.audio import io
 from gesture_node.data import clips
@@ -70,7 +71,6 @@ from gesture_node.data.annotate import av_sync
 from gesture_node.data.annotate import extract
 from gesture_node.data.annotate import postprocess
 from gesture_node.errors import GestureError
-from gesture_node.evaluate import metrics
 
 RECORD = 'annotation.json'
 RECORD_FORMAT = 2         # 2: av_sync and av_offset
@@ -239,7 +239,7 @@ def finish_video(path, name, tracks, out_dir, options, seconds=None):
                         'seconds': round(t / frames.FPS, 3)})
         face_ok = part.confidence['confidence_face'] > 0
         jaw.append(part.sequence.face[face_ok, frames.FACE['jawOpen']])
-        loud.append(metrics.loudness_db(samples, t)[face_ok])
+        loud.append(analysis.loudness_db(samples, t)[face_ok])
     kept = sum(c['seconds'] for c in written) / 60.0
     minutes = len(tracks) / tracks.fps / 60.0
     multi = float(np.mean(checked > 1)) if checked.size else 0.0
@@ -260,7 +260,7 @@ def finish_video(path, name, tracks, out_dir, options, seconds=None):
         },
         'faces': {'max': int(checked.max()) if checked.size else 0, 'more_than_one': multi},
         'bone_lengths_tracked': postprocess.tracked_bone_lengths(f),
-        'jaw_loudness_r': metrics.pearson(np.concatenate(jaw), np.concatenate(loud))
+        'jaw_loudness_r': analysis.pearson(np.concatenate(jaw), np.concatenate(loud))
         if sum(map(len, jaw)) >= 3 else None,
         'av_sync': dict(sync.record(), applied_offset_s=options.av_offset),
         'face_source': face_source,
