@@ -37,6 +37,12 @@ from gesture_node.errors import GestureError  # noqa: E402
 from gesture_node.model import baselines  # noqa: E402
 from gesture_node.model import export  # noqa: E402
 from gesture_node.model import runtime  # noqa: E402
+from gesture_node.train import batches  # noqa: E402
+from gesture_node.train import checkpoints  # noqa: E402
+from gesture_node.train import cli  # noqa: E402
+from gesture_node.train import config as train_config  # noqa: E402
+from gesture_node.train import finetune  # noqa: E402
+from gesture_node.train import steps  # noqa: E402
 from gesture_node.train import trainer  # noqa: E402
 from model_fixtures import TINY_WIDTHS  # noqa: E402
 
@@ -115,11 +121,12 @@ def parser_for(add):
 
 def test_default_yaml_is_the_builtin_default_and_baselines_select_their_method():
     with open(REPO / 'config' / 'train' / 'default.yaml') as f:
-        assert yaml.safe_load(f) == trainer.DEFAULTS
+        assert yaml.safe_load(f) == train_config.DEFAULTS
     for method in baselines.METHODS:
         name = 'default' if method == 'paper' else method
-        assert trainer.load_config(REPO / 'config' / 'train' / f'{name}.yaml')['method'] == method
-    d = trainer.DEFAULTS
+        path = REPO / 'config' / 'train' / f'{name}.yaml'
+        assert train_config.load_config(path)['method'] == method
+    d = train_config.DEFAULTS
     assert (d['loss']['face'], d['loss']['body'], d['loss']['hands'],
             d['loss']['adversarial']) == (0.37, 600.0, 840.0, 5.0)
     assert d['optimizer']['lr'] == 5e-4 and d['optimizer']['batch_size'] == 25
@@ -141,7 +148,7 @@ def test_bad_config_is_one_clear_error(tmp_path, text, message):
     path = tmp_path / 'bad.yaml'
     path.write_text(text)
     with pytest.raises(GestureError, match=message.replace('[', r'\[').replace('(', r'\(')):
-        trainer.load_config(path)
+        train_config.load_config(path)
 
 
 # -- losses and data order --------------------------------------------------------------------
@@ -149,7 +156,7 @@ def test_bad_config_is_one_clear_error(tmp_path, text, message):
 def test_losses_are_masked_means_in_physical_units():
     stats = {p: {'std': np.full(d, s, np.float32)} for p, d, s in
              (('face', 52, 0.5), ('body', 42, 0.1), ('hands', 126, 0.02))}
-    scales = trainer.loss_scales(stats, 'physical', 'cpu')
+    scales = steps.loss_scales(stats, 'physical', 'cpu')
     g = torch.Generator().manual_seed(0)
     batch, outputs = {}, []
     for part, dim in (('face', 52), ('body', 42), ('hands', 126)):
@@ -158,27 +165,27 @@ def test_losses_are_masked_means_in_physical_units():
         batch.update({part: target, f'{part}_mask': mask})
         # 1 std off where valid, wildly wrong where masked out: only the valid entries count
         outputs.append(target + mask * 1.0 + (1 - mask) * 1000.0)
-    losses = trainer.reconstruction_losses(outputs, batch, scales)
+    losses = steps.reconstruction_losses(outputs, batch, scales)
     assert float(losses['face']) == pytest.approx(0.5 ** 2)      # L2 in blendshape units
     assert float(losses['body']) == pytest.approx(0.1)           # L1 in metres
     assert float(losses['hands']) == pytest.approx(0.02)
-    normalised = trainer.reconstruction_losses(outputs, batch,
-                                               trainer.loss_scales(stats, 'normalised', 'cpu'))
+    normalised = steps.reconstruction_losses(outputs, batch,
+                                             steps.loss_scales(stats, 'normalised', 'cpu'))
     assert all(float(v) == pytest.approx(1.0) for v in normalised.values())
     weights = {'face': 0.37, 'body': 600.0, 'hands': 840.0}
-    assert float(trainer.weighted_total(losses, weights)) == pytest.approx(
+    assert float(steps.weighted_total(losses, weights)) == pytest.approx(
         0.37 * 0.25 + 600 * 0.1 + 840 * 0.02)
 
 
 def test_batch_order_is_a_seeded_permutation_per_epoch():
     n, b = 23, 5                                  # 4 batches per epoch, 3 windows left out
-    epoch0 = np.concatenate([trainer.batch_indices(n, b, 7, i) for i in range(4)])
-    epoch1 = np.concatenate([trainer.batch_indices(n, b, 7, i) for i in range(4, 8)])
+    epoch0 = np.concatenate([batches.batch_indices(n, b, 7, i) for i in range(4)])
+    epoch1 = np.concatenate([batches.batch_indices(n, b, 7, i) for i in range(4, 8)])
     assert len(set(epoch0)) == 20 and len(set(epoch1)) == 20
     assert not np.array_equal(epoch0, epoch1)
-    np.testing.assert_array_equal(trainer.batch_indices(n, b, 7, 5), epoch1[5:10])
-    assert not np.array_equal(trainer.batch_indices(n, b, 8, 0), epoch0[:5])
-    assert len(trainer.batch_indices(3, 25, 0, 0)) == 3    # fewer windows than a batch
+    np.testing.assert_array_equal(batches.batch_indices(n, b, 7, 5), epoch1[5:10])
+    assert not np.array_equal(batches.batch_indices(n, b, 8, 0), epoch0[:5])
+    assert len(batches.batch_indices(3, 25, 0, 0)) == 3    # fewer windows than a batch
 
 
 # -- training ---------------------------------------------------------------------------------
@@ -192,7 +199,7 @@ def test_training_learns_a_toy_mapping_and_the_export_reproduces_it(toy_data, tm
     assert len(face) == 60
     assert np.mean(face[-5:]) < 0.5 * np.mean(face[:5])
     model_path = str(tmp_path / 'toy.onnx')
-    card = trainer.export_run(run, model_path)
+    card = cli.export_run(run, model_path)
     assert card['training']['method'] == 'regression'
     assert card['training']['iterations'] == 60
     assert card['training']['clips'] == 8
@@ -223,22 +230,22 @@ def test_every_method_trains_three_iterations_and_exports(toy_data, tmp_path, me
     assert [int(r['iteration']) for r in log_rows(run, 'val')] == [2, 3]
 
     model_path = str(tmp_path / f'{method}.onnx')
-    args = parser_for(trainer.add_export_arguments).parse_args([run, '-o', model_path])
-    trainer.export_main(args)
+    args = parser_for(cli.add_export_arguments).parse_args([run, '-o', model_path])
+    cli.export_main(args)
     model = runtime.GestureModel.load(model_path)
     assert model.card['training']['method'] == method
-    state = trainer.load_checkpoint(os.path.join(run, 'checkpoints', 'best.pt'))
+    state = checkpoints.load_checkpoint(os.path.join(run, 'checkpoints', 'best.pt'))
     cfg = state['config']
-    generator, _ = baselines.build_models(method, trainer.model_config(cfg),
-                                          trainer.lstm_config(cfg))
+    generator, _ = baselines.build_models(method, train_config.model_config(cfg),
+                                          train_config.lstm_config(cfg))
     generator.load_state_dict(state['generator'])
     generator.eval()
-    stats = trainer.stats_from_json(state['stats'])
+    stats = batches.stats_from_json(state['stats'])
     x = np.random.default_rng(1).standard_normal((45, 28)).astype(np.float32)
     with torch.no_grad():
         want = [o[0].numpy().T for o in generator(torch.from_numpy(x.T[None].copy()))]
     got = model.run_normalized(x)
-    for part, a, b in zip(trainer.PARTS, got, want):
+    for part, a, b in zip(batches.PARTS, got, want):
         physical = b * stats[part]['std'] + stats[part]['mean']
         if part == 'face':
             physical = np.clip(physical, 0, 1)
@@ -255,8 +262,8 @@ def test_resume_is_exact(toy_data, tmp_path):
     resumed = trainer.train(toy_data, run, resume=True, iterations=6, progress=False)
     assert resumed['iteration'] == 6
     assert resumed['losses'] == straight['losses']
-    a = trainer.load_checkpoint(tmp_path / 'a' / 'checkpoints' / 'last.pt')
-    b = trainer.load_checkpoint(tmp_path / 'b' / 'checkpoints' / 'last.pt')
+    a = checkpoints.load_checkpoint(tmp_path / 'a' / 'checkpoints' / 'last.pt')
+    b = checkpoints.load_checkpoint(tmp_path / 'b' / 'checkpoints' / 'last.pt')
     for key in ('generator', 'discriminator'):
         for name, tensor in a[key].items():
             assert torch.equal(tensor, b[key][name]), f'{key}.{name}'
@@ -272,11 +279,11 @@ def test_sigint_writes_a_checkpoint_and_resume_continues(toy_data, tmp_path):
     config = tiny_config(tmp_path, method='paper', iterations=100000, checkpoint_every=100000,
                          validate_every=100000)
     driver = ('import argparse, sys\n'
-              'from gesture_node.train import trainer\n'
+              'from gesture_node.train import cli\n'
               'parser = argparse.ArgumentParser()\n'
-              'trainer.add_arguments(parser)\n'
+              'cli.add_arguments(parser)\n'
               'try:\n'
-              '    trainer.main(parser.parse_args(sys.argv[1:]))\n'
+              '    cli.main(parser.parse_args(sys.argv[1:]))\n'
               'except KeyboardInterrupt:\n'
               '    sys.exit(130)\n')
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -299,7 +306,7 @@ def test_sigint_writes_a_checkpoint_and_resume_continues(toy_data, tmp_path):
             proc.wait()
     assert proc.returncode == 130, stderr
     assert 'interrupted at iteration' in stderr and '--resume' in stderr
-    state = trainer.load_checkpoint(os.path.join(run, 'checkpoints', 'last.pt'))
+    state = checkpoints.load_checkpoint(os.path.join(run, 'checkpoints', 'last.pt'))
     stopped = state['iteration']
     assert stopped >= 3 and max(int(r['iteration']) for r in log_rows(run)) == stopped
     result = trainer.train(toy_data, run, resume=True, iterations=stopped + 2, progress=False)
@@ -311,14 +318,14 @@ def test_fine_tuning_from_an_exported_model_and_from_a_run(toy_data, tmp_path):
     base = str(tmp_path / 'base')
     trainer.train(toy_data, base, config=tiny_config(tmp_path, method='paper'), progress=False)
     model_path = str(tmp_path / 'base.onnx')
-    trainer.export_run(base, model_path)
+    cli.export_run(base, model_path)
 
     # unfold_batchnorm: the rebuilt generator computes exactly what the ONNX model does
     generator = export.load_generator_from_onnx(model_path)
     x = torch.randn(6, 28, 64)
     with torch.no_grad():
         folded = generator(x)
-    trainer.unfold_batchnorm(generator, [x])
+    finetune.unfold_batchnorm(generator, [x])
     generator.eval()
     with torch.no_grad():
         unfolded = generator(x)
@@ -333,9 +340,9 @@ def test_fine_tuning_from_an_exported_model_and_from_a_run(toy_data, tmp_path):
         result = trainer.train(toy_data, run, config=tiny_config(tmp_path, method='regression'),
                                init_model=init, progress=False)
         assert result['iteration'] == 3 and np.isfinite(result['losses']['total'])
-        base_stats = trainer.stats_from_json(trainer.load_checkpoint(
+        base_stats = batches.stats_from_json(checkpoints.load_checkpoint(
             os.path.join(base, 'checkpoints', 'last.pt'))['stats'])
-        tuned_stats = trainer.stats_from_json(trainer.load_checkpoint(
+        tuned_stats = batches.stats_from_json(checkpoints.load_checkpoint(
             os.path.join(run, 'checkpoints', 'last.pt'))['stats'])
         np.testing.assert_allclose(tuned_stats['body']['std'],
                                    np.maximum(base_stats['body']['std'], 1e-4), rtol=1e-6)
@@ -380,14 +387,14 @@ def test_corrupt_checkpoint_and_missing_cuda_are_clear_errors(toy_data, tmp_path
     with pytest.raises(GestureError, match='last.pt: corrupt or unreadable checkpoint'):
         trainer.train(toy_data, str(run), resume=True, progress=False)
     with pytest.raises(GestureError, match='last.pt: corrupt or unreadable checkpoint'):
-        trainer.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
+        cli.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
     torch.save({'weights': torch.zeros(3)}, last)
     with pytest.raises(GestureError, match='not a gesture_node training checkpoint'):
-        trainer.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
+        cli.export_run(str(run), str(tmp_path / 'm.onnx'), checkpoint='last')
     with pytest.raises(GestureError, match='no such run folder'):
-        trainer.export_run(str(tmp_path / 'nowhere'), str(tmp_path / 'm.onnx'))
+        cli.export_run(str(tmp_path / 'nowhere'), str(tmp_path / 'm.onnx'))
     if not torch.cuda.is_available():
-        args = parser_for(trainer.add_arguments).parse_args(
+        args = parser_for(cli.add_arguments).parse_args(
             [toy_data, '-o', str(tmp_path / 'gpu'), '--device', 'cuda'])
         with pytest.raises(GestureError, match='--device cuda: CUDA is not available'):
-            trainer.main(args)
+            cli.main(args)

@@ -1,4 +1,4 @@
-# Training config of `gesture train DATA -o RUN` (the built-in defaults: gesture_node/train/trainer.py
+# Training config of `gesture train DATA -o RUN` (the built-in defaults: gesture_node/train/config.py
 # DEFAULTS holds the same values, and a test checks that they agree). A config passed with
 # --config only needs the keys it changes; an unknown key is an error.
 

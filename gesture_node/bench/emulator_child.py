@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from gesture_node.bench import ros_graph
-from gesture_node.drivers import dynamixel
+from gesture_node.drivers.realtime import realtime
 from gesture_node.errors import GestureError
 from gesture_node.robot.joint_map import load_joint_map
 
@@ -87,7 +87,7 @@ def serve_emulator(argv):
         raise SystemExit(0)
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    with dynamixel.realtime(EMULATOR_RT_PRIORITY) as refused:
+    with realtime(EMULATOR_RT_PRIORITY) as refused:
         emulator, port, record, kill = _start_emulator(kind, joint_map)   # threads inherit it
     try:
         print(port, refused or f'SCHED_FIFO {EMULATOR_RT_PRIORITY}', sep='\t', flush=True)

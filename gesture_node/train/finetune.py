@@ -1,0 +1,111 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Fine-tuning from an exported model: its weights back into a trainable generator."""
+
+import os
+
+import torch
+
+from gesture_node.errors import GestureError
+from gesture_node.model import baselines
+from gesture_node.model import card as card_mod
+from gesture_node.model import export
+from gesture_node.train.batches import batch_indices
+from gesture_node.train.batches import PARTS
+from gesture_node.train.batches import stats_from_json
+from gesture_node.train.batches import to_tensors
+from gesture_node.train.checkpoints import load_checkpoint
+from gesture_node.train.config import merge_config
+from gesture_node.train.config import MODEL_KEYS
+
+
+# -- fine-tuning from an exported model -------------------------------------------------------
+
+def unfold_batchnorm(generator, mfcc_batches):
+    """
+    Make a generator rebuilt from ONNX (BN folded: identity BN + bias) trainable again.
+
+    Each BatchNorm gets the mean m and variance v of its input over ``mfcc_batches`` as running
+    statistics, weight sqrt(v + eps) and bias (bias + m): the same function in eval mode,
+    exactly, and batch statistics in train mode that normalise as they did in the original.
+    """
+    norms = [m for m in generator.modules()
+             if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    sums = {id(n): [0.0, 0.0, 0] for n in norms}
+
+    def hook(module, inputs, output):
+        z = inputs[0].double().transpose(0, 1).reshape(module.num_features, -1)
+        s = sums[id(module)]
+        s[0] = s[0] + z.sum(dim=1)
+        s[1] = s[1] + (z * z).sum(dim=1)
+        s[2] += z.shape[1]
+
+    handles = [n.register_forward_hook(hook) for n in norms]
+    generator.eval()
+    try:
+        with torch.no_grad():
+            for x in mfcc_batches:
+                generator(x)
+    finally:
+        for h in handles:
+            h.remove()
+    with torch.no_grad():
+        for n in norms:
+            total, squares, count = sums[id(n)]
+            mean = total / count
+            var = (squares / count - mean * mean).clamp_min(0.0)
+            n.eps = 1e-5
+            n.running_mean.copy_(mean.float())
+            n.running_var.copy_(var.float())
+            n.weight.copy_(torch.sqrt(var + n.eps).float())
+            n.bias.add_(mean.float())
+    generator.train()
+    return generator
+
+
+def init_from(init_model, cfg, device, train_data, path_for_errors):
+    """Load --init-model: (generator state dict, discriminator state or None, stats, cfg)."""
+    if os.path.isdir(init_model):
+        folder = os.path.join(init_model, 'checkpoints')
+        path = os.path.join(folder, 'best.pt')
+        if not os.path.isfile(path):
+            path = os.path.join(folder, 'last.pt')
+        state = load_checkpoint(path, device)
+        old = state['config']
+        if (old['method'] == 'lstm') != (cfg['method'] == 'lstm'):
+            raise GestureError(f'--init-model {init_model}: a {old["method"]} run cannot start '
+                               f'a {cfg["method"]} run (different networks)')
+        cfg = merge_config(cfg, {'model': old['model'], 'lstm': old['lstm']}, path_for_errors)
+        same_disc = old['method'] == cfg['method']
+        return (state['generator'], state.get('discriminator') if same_disc else None,
+                stats_from_json(state['stats']), cfg)
+    card, _ = card_mod.load_model_files(init_model)
+    if card['model_config'].get('type') == baselines.LSTM_TYPE:
+        raise GestureError(f'--init-model {init_model}: fine-tuning an exported LSTM is not '
+                           f'supported; pass its RUN folder instead')
+    if cfg['method'] == 'lstm':
+        raise GestureError(f'--init-model {init_model}: a U-Net model cannot start an lstm run')
+    generator = export.load_generator_from_onnx(init_model)
+    out = card['output_normalization']
+    stats = stats_from_json({'mfcc': card['input_normalization'],
+                             **{p: out[p] for p in PARTS}})
+    batch_size = cfg['optimizer']['batch_size']
+    calibration = [to_tensors(train_data.batch(batch_indices(len(train_data), batch_size, 0, i),
+                                               stats), 'cpu')['mfcc'] for i in range(4)]
+    unfold_batchnorm(generator, calibration)
+    model_keys = {k: v for k, v in generator.config.to_dict().items() if k in MODEL_KEYS}
+    model_keys['discriminator_widths'] = cfg['model']['discriminator_widths']
+    cfg = merge_config(cfg, {'model': model_keys}, path_for_errors)
+    return generator.state_dict(), None, stats, cfg
