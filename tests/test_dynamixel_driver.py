@@ -22,7 +22,8 @@ import time
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
+from gesture_node.drivers.dynamixel import DynamixelBus
+from gesture_node.drivers.dynamixel_table import JointConfig
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_tables import ERROR_OVERLOAD
 from gesture_node.drivers.realtime import realtime

@@ -34,7 +34,7 @@ import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 
-from gesture_node.drivers.dynamixel import RAD_PER_TICK
+from gesture_node.drivers.dynamixel_table import RAD_PER_TICK
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
 from gesture_node.drivers.servo_drivers import CommandFollower, CycleThread, DynamixelDriver, ERROR

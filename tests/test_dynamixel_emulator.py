@@ -489,7 +489,7 @@ def test_mixed_models_on_one_bus():
 
 def test_every_model_of_the_bundled_joint_maps_is_emulated():
     """The emulator and the driver know the same models, and the bundled robots use them."""
-    import gesture_node.drivers.dynamixel as driver
+    import gesture_node.drivers.dynamixel_table as driver
     assert set(tables.MODELS) <= set(driver.MODELS)
     for name, model in tables.MODELS.items():
         assert driver.MODELS[name].number == model.number

@@ -26,7 +26,8 @@ import pytest
 from sensor_msgs.msg import JointState
 import usb.core
 
-from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
+from gesture_node.drivers.dynamixel import DynamixelBus
+from gesture_node.drivers.dynamixel_table import JointConfig
 from gesture_node.drivers.emulate import RemoteUsbBackend
 from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial, MaestroUsb
 from gesture_node.errors import GestureError

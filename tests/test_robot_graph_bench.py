@@ -30,7 +30,8 @@ import pytest
 from gesture_node.bench import bus_figures
 from gesture_node.bench import cli as bench_cli
 from gesture_node.bench import robot_graph
-from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
+from gesture_node.drivers.dynamixel import DynamixelBus
+from gesture_node.drivers.dynamixel_table import JointConfig
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.maestro import EmulatedMaestro
 from gesture_node.errors import GestureError

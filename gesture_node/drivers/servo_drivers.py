@@ -35,7 +35,8 @@ import time
 
 import numpy as np
 
-from gesture_node.drivers.dynamixel import DynamixelBus, JointConfig
+from gesture_node.drivers.dynamixel import DynamixelBus
+from gesture_node.drivers.dynamixel_table import JointConfig
 from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial, MaestroUsb
 from gesture_node.drivers.realtime import realtime
 from gesture_node.errors import GestureError
