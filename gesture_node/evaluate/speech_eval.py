@@ -26,7 +26,7 @@ the pooled motion beats), and rows
 
 * each model (the same generation as in the main tables),
 * ``mean pose`` (no motion beats, so no BC: it never moves),
-* ``teacher``: the training corpus's audio teacher (gesture_node.synth.motion, style
+* ``teacher``: the training corpus's audio teacher (gesture_node.data.synth.motion, style
   ``right_handed``) performing the speech itself: what the models were taught to do,
 * ``wrong audio``: real motion (the ground truth of the first DATA folder's clips whose arms
   are tracked, joined and repeated cyclically) laid under each speech file: how real motion
@@ -101,7 +101,7 @@ class SpeechClip:
 
 
 def teacher_motion(clip, index, style=TEACHER_STYLE):
-    """Return the audio teacher's own motion for a speech clip (gesture_node.synth.motion)."""
+    """Return the audio teacher's own motion for a speech clip (gesture_node.data.synth.motion)."""
     rng = np.random.default_rng([TEACHER_SEED, index])
     return motion.perform(clip.audio, features.SAMPLE_RATE, len(clip.mfcc),
                           motion.STYLES[style], 1.0, rng).sequence
