@@ -451,7 +451,8 @@ def _manifest(summaries, minutes, seed):
         },
         'speech': {
             'synthesiser': 'espeak-ng (libespeak-ng via ctypes; same samples as espeak-ng -w), '
-                           'flite and festival (Debian, as commands); gesture_node.data.synth.voices',
+                           'flite and festival (Debian, as commands); '
+                           'gesture_node.data.synth.voices',
             'engine_shares': ENGINE_SHARES,
             'engines_used': {e: sum(s['engine'] == e for s in summaries)
                              for e in sorted({s['engine'] for s in summaries})},
