@@ -14,6 +14,7 @@
 
 """The corpus's voices: flite, festival, espeak-ng languages, speaker perturbation, real speech."""
 
+import os
 import shutil
 
 import numpy as np
@@ -91,3 +92,15 @@ def test_real_speech_becomes_clips_with_teacher_motion(tmp_path):
     assert clip.meta['nuclei'] >= 10 and np.isfinite(clip.sequence.body).all()
     with pytest.raises(GestureError, match='no audio files'):
         corpus.synth_corpus(str(tmp_path / 'x'), 0.2, real_speech=[str(tmp_path / 'corpus')])
+
+
+def test_a_voice_that_writes_no_audio_is_a_clear_error(tmp_path, monkeypatch):
+    """A broken engine (here a flite that writes an empty file) fails one sentence clearly."""
+    fake = tmp_path / 'bin'
+    fake.mkdir()
+    script = fake / 'flite'
+    script.write_text('#!/bin/sh\nwhile [ "$1" != "-o" ]; do shift; done; : > "$2"\n')
+    script.chmod(0o755)
+    monkeypatch.setenv('PATH', f'{fake}:{os.environ["PATH"]}')
+    with pytest.raises(GestureError, match="flite:slt: no readable audio for 'Hello.'"):
+        voices.CommandVoice('flite:slt').synthesize('Hello.')

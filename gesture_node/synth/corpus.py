@@ -144,7 +144,11 @@ def _speak(speaker, rng, target_s):
     misses = 0
     while misses < 20 and target_s - speech_end - MIN_TAIL_S > 1.0:
         text = texts.sentence(rng)
-        utt = speaker.say(text, rng)
+        try:
+            utt = speaker.say(text, rng)
+        except GestureError:           # a voice that cannot say this sentence: draw another
+            misses += 1
+            continue
         first, last = (utt.speech_span() if utt.phonemes
                        else voices.audio_span(utt.audio, utt.sample_rate))
         silence = rng.uniform(*SILENCE_SECONDS) if sentences else rng.uniform(0.3, 1.0)

@@ -111,7 +111,12 @@ class CommandVoice:
             if result.returncode != 0 or not os.path.isfile(out):
                 reason = (result.stderr.strip().splitlines() or [f'exit {result.returncode}'])
                 raise GestureError(f'{self.name}: synthesis failed ({reason[-1]})')
-            samples, rate = soundfile.read(out, dtype='float32', always_2d=True)
+            try:
+                samples, rate = soundfile.read(out, dtype='float32', always_2d=True)
+            except (RuntimeError, soundfile.LibsndfileError) as e:
+                raise GestureError(f'{self.name}: no readable audio for {text!r} ({e})') from None
+        if samples.size == 0 or not np.isfinite(samples).all():
+            raise GestureError(f'{self.name}: empty or non-finite audio for {text!r}')
         return speech.Utterance(text, samples.mean(axis=1), int(rate), [])
 
 
