@@ -202,7 +202,6 @@ def clip_metrics(seq, clip, body_real=True):
     beats = metrics.motion_beats(seq)
     onsets = metrics.audio_onsets(clip.audio)
     bc_scores = metrics.beat_scores(beats, onsets)
-    own, shifted = metrics.self_shift_scores(beats, onsets, t / seq.fps)
     rest, n_pauses = metrics.rest_times(seq.body, clip.loudness)
     bones = metrics.bone_length_error(seq.body)
     out = {
@@ -216,8 +215,7 @@ def clip_metrics(seq, clip, body_real=True):
                      if jaw_at.sum() >= 3 else None, float(jaw_at.sum())),
         'jaw_r_loudness': (metrics.pearson(seq.face[:, JAW], clip.loudness), t),
         'bc': (float(bc_scores.mean()) if bc_scores.size else None, bc_scores.size),
-        'self_shift': ((float(own.sum()), float(shifted.sum())) if own.size else None,
-                       own.size),
+        'self_shift': ((beats, onsets, t / seq.fps), len(beats)),
         'arm_speed': (float(metrics.arm_speed(seq).mean()), t),
         'beats_per_s': (len(beats) * seq.fps / t, t),
         'l1div': (metrics.l1_diversity(points), t),
@@ -245,9 +243,9 @@ def aggregate(per_clip):
         elif how == 'mean':
             total = sum(w for _, w in pairs)
             out[key] = (sum(v * w for v, w in pairs) / total) if total > 0 else None
-        elif how == 'ratio':                         # pooled over beats: sum / sum
-            shifted = sum(v[1] for v, _ in pairs)
-            out[key] = sum(v[0] for v, _ in pairs) / shifted if shifted > 0 else None
+        elif how == 'ratio':            # the clips end to end on one time line
+            out[key] = metrics.self_shift_ratio(*metrics.pooled_self_shift_scores(
+                [v for v, _ in pairs]))[0]
     return out
 
 

@@ -56,8 +56,8 @@ measure (all weights 0, a constant signal, no beats) is None, never a made-up nu
   divided by the mean BC of the same motion beats shifted in time by ±1, ±1.5, ... ±5.5 s
   (``SELF_SHIFTS_S``, cyclically within the clip) against the same speech. 1.0 = chance: the
   motion is no more in time with its speech than with speech seconds away; it cannot be
-  raised by adding motion beats everywhere (that raises both terms). Pooled over clips by
-  summing per-beat scores; the bootstrap resamples motion beats.
+  raised by adding motion beats everywhere (that raises both terms). Several clips are laid
+  end to end first (``pooled_self_shift_scores``); the bootstrap resamples motion beats.
 * ``bootstrap_ci``: percentile bootstrap (2000 resamples, seed 0) of a mean, e.g. BC over
   pooled motion beats: the interval that says whether two BC values differ at all.
 * ``frechet_distance`` (FGD with motion-encoder features, Yoon et al. 2020):
@@ -231,6 +231,24 @@ def self_shift_scores(motion_times, audio_times, duration, shifts=SELF_SHIFTS_S,
     offsets = np.concatenate([shifts, -np.asarray(shifts)])
     shifted = np.stack([beat_scores((m + s) % duration, audio_times, sigma) for s in offsets])
     return own, shifted.mean(axis=0)
+
+
+def pooled_self_shift_scores(clips, shifts=SELF_SHIFTS_S, sigma=BC_SIGMA):
+    """
+    :func:`self_shift_scores` of several clips [(motion times, audio times, duration)].
+
+    The clips are laid end to end on one time line, so that clips shorter than the shifts
+    (a 3 s GRID sentence) are shifted against the other clips' speech, not onto themselves.
+    """
+    motion, audio, offset = [], [], 0.0
+    for motion_times, audio_times, duration in clips:
+        motion.append(np.asarray(motion_times, np.float64).reshape(-1) + offset)
+        audio.append(np.asarray(audio_times, np.float64).reshape(-1) + offset)
+        offset += float(duration)
+    if not clips:
+        return np.zeros(0), np.zeros(0)
+    return self_shift_scores(np.concatenate(motion), np.concatenate(audio), offset, shifts,
+                             sigma)
 
 
 def self_shift_ratio(own, shifted, n=2000, level=0.95, seed=0):

@@ -121,7 +121,7 @@ def wrong_audio_motion(real_sequences, lengths):
 
 def sequence_metrics(sequences, speech):
     """Score ``sequences`` (one per speech clip) on ``speech``: the COLUMNS of one row."""
-    scores, beats, speed, div, jaw, bones, own, shifted = [], 0, [], [], [], [], [], []
+    scores, beats, speed, div, jaw, bones, timelines = [], 0, [], [], [], [], []
     rested, pauses = [], 0
     seconds = 0.0
     for seq, clip in zip(sequences, speech):
@@ -131,9 +131,7 @@ def sequence_metrics(sequences, speech):
         beats += len(times)
         onsets = metrics.audio_onsets(clip.audio)
         scores.append(metrics.beat_scores(times, onsets))
-        o, sh = metrics.self_shift_scores(times, onsets, t / seq.fps)
-        own.append(o)
-        shifted.append(sh)
+        timelines.append((times, onsets, t / seq.fps))
         seconds += t / seq.fps
         speed.append(metrics.arm_speed(seq).mean())
         div.append(metrics.l1_diversity(metrics.keypoints(seq)))
@@ -144,7 +142,7 @@ def sequence_metrics(sequences, speech):
         rested, pauses = rested + found, pauses + n
         bones.append(metrics.bone_length_error(seq.body))
     pooled = np.concatenate(scores)
-    ratio, ratio_ci = metrics.self_shift_ratio(np.concatenate(own), np.concatenate(shifted))
+    ratio, ratio_ci = metrics.self_shift_ratio(*metrics.pooled_self_shift_scores(timelines))
     return {
         'self_shift': ratio,
         'self_shift_ci': ratio_ci,

@@ -229,3 +229,17 @@ def test_self_shift_ratio_is_one_for_motion_that_ignores_the_speech():
     assert dense_ratio < 1.0 + 0.5 * (in_time - 1.0)
     assert metrics.self_shift_ratio(*metrics.self_shift_scores([], audio, duration)) == (None,
                                                                                          None)
+
+
+def test_pooled_self_shift_shifts_short_clips_against_the_others():
+    rng = np.random.default_rng(6)
+    clips_ = []
+    for _ in range(12):                                       # 3 s clips, motion on time
+        audio = np.sort(rng.uniform(0.2, 2.8, 10))
+        clips_.append((audio[::2] + rng.normal(0, 0.02, 5), audio, 3.0))
+    ratio, (low, _) = metrics.self_shift_ratio(*metrics.pooled_self_shift_scores(clips_))
+    assert ratio > 1.2 and low > 1.1
+    own, shifted = metrics.pooled_self_shift_scores(clips_)
+    assert own.size == 60 and shifted.size == 60
+    assert metrics.pooled_self_shift_scores([]) == (pytest.approx(np.zeros(0)),
+                                                    pytest.approx(np.zeros(0)))
