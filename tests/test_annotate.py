@@ -40,8 +40,10 @@ from gesture_node import skeleton
 from gesture_node.audio import analysis
 from gesture_node.data import clips
 from gesture_node.data.annotate import batch
+from gesture_node.data.annotate import cli as annotate_cli
 from gesture_node.data.annotate import extract
 from gesture_node.data.annotate import face_geometry
+from gesture_node.data.annotate import finish
 from gesture_node.data.annotate import postprocess as pp
 from gesture_node.errors import GestureError
 
@@ -313,7 +315,7 @@ def test_segments_cover_the_video_in_order():
 
 def test_video_names_are_stems_made_unique():
     """Two videos called talk.mp4 in different folders get different names."""
-    names = batch.video_names(['a/talk.mp4', 'b/talk.mp4', 'c/other.mkv'])
+    names = finish.video_names(['a/talk.mp4', 'b/talk.mp4', 'c/other.mkv'])
     assert names[2] == 'other' and names[0] != names[1] and names[0].startswith('talk-')
 
 
@@ -372,12 +374,12 @@ def test_missing_mediapipe_is_one_line_naming_the_extra(monkeypatch):
 def test_options_are_checked_before_any_work(tmp_path):
     """A missing face model or zero jobs: one error, nothing written."""
     with pytest.raises(GestureError, match='no such face landmarker model'):
-        batch.annotate(['x.mp4'], str(tmp_path / 'out'), batch.Options(face_model='no.task'))
+        batch.annotate(['x.mp4'], str(tmp_path / 'out'), finish.Options(face_model='no.task'))
     with pytest.raises(GestureError, match='--jobs'):
         batch.annotate(['x.mp4'], str(tmp_path / 'out'), jobs=0)
     with pytest.raises(GestureError, match='.mp4'):
-        batch.preview_paths('out.avi', ['a'])
-    assert batch.preview_paths('p.mp4', ['a', 'b']) == {'a': 'p_a.mp4', 'b': 'p_b.mp4'}
+        annotate_cli.preview_paths('out.avi', ['a'])
+    assert annotate_cli.preview_paths('p.mp4', ['a', 'b']) == {'a': 'p_a.mp4', 'b': 'p_b.mp4'}
 
 
 # ---------------------------------------------------------------- picture and sound in step
@@ -495,8 +497,8 @@ def _mouth_tracks(info):
 
 def _annotated_jaw_and_loudness(path, tmp_path, **options):
     info = extract.probe_video(path)
-    record, _ = batch.finish_video(path, 'mouth', _mouth_tracks(info), str(tmp_path),
-                                   batch.Options(face_model='x.task', **options))
+    record, _ = finish.finish_video(path, 'mouth', _mouth_tracks(info), str(tmp_path),
+                                    finish.Options(face_model='x.task', **options))
     clip = clips.load_clip(str(tmp_path / 'mouth' / 'clip_000.npz'))
     jaw = clip.sequence.face[:, frames.FACE['jawOpen']] > 0.3
     loud = analysis.loudness_db(clip.audio, len(clip.sequence)) > -40.0
@@ -562,15 +564,15 @@ def test_sync_estimate_flags_a_sound_that_is_out_of_step():
 def test_av_offset_is_checked_and_part_of_the_options(tmp_path):
     """An absurd offset is one error; a different offset redoes a finished video."""
     with pytest.raises(GestureError, match='--av-offset'):
-        batch.main(_args('x.mp4', '-o', str(tmp_path), '--av-offset', '20'))
-    assert batch.Options(av_offset=0.4).key() != batch.Options().key()
+        annotate_cli.main(_args('x.mp4', '-o', str(tmp_path), '--av-offset', '20'))
+    assert finish.Options(av_offset=0.4).key() != finish.Options().key()
 
 
 # ---------------------------------------------------------------- real video (MediaPipe)
 
 def _args(*argv):
     parser = argparse.ArgumentParser()
-    batch.add_arguments(parser)
+    annotate_cli.add_arguments(parser)
     return parser.parse_args(argv)
 
 
@@ -597,12 +599,12 @@ def annotated(oliver_2s, bad_inputs, tmp_path_factory):
     args = _args(*map(str, videos), '-o', str(out), '--jobs', '2', '--face-model',
                  str(shared_file(FACE_MODEL)), '--licence', 'test material')
     with pytest.raises(GestureError, match='4 of 6 videos failed') as e:
-        batch.main(args)
+        annotate_cli.main(args)
     return out, e.value
 
 
 def _record(folder):
-    with open(folder / batch.RECORD) as f:
+    with open(folder / finish.RECORD) as f:
         return json.load(f)
 
 
@@ -622,7 +624,7 @@ def test_failed_videos_say_why(annotated, bad_inputs):
     lines = []
     records, _ = batch.annotate(
         [str(bad_inputs / n) for n in ('still.png', 'corrupt.mp4', 'silent.mp4')],
-        str(out), batch.Options(face_model=str(shared_file(FACE_MODEL))), progress=False,
+        str(out), finish.Options(face_model=str(shared_file(FACE_MODEL))), progress=False,
         report=lines.append)
     assert [r['status'] for r in records.values()] == ['failed'] * 3
     assert len(lines) == 3
@@ -635,7 +637,7 @@ def test_no_person_is_a_clear_failure(annotated):
     """The test pattern has sound but nobody in it."""
     out, _ = annotated
     assert not (out / 'testsrc').exists()
-    log = (out / batch.LOG)
+    log = (out / finish.LOG)
     assert log.exists()        # MediaPipe's own chatter went there, not to the terminal
 
 
@@ -688,20 +690,20 @@ def test_a_finished_video_is_skipped_on_the_next_run(annotated, oliver_2s):
     out, _ = annotated
     clip = out / 'oliver2s' / 'clip_000.npz'
     before = clip.stat().st_mtime_ns
-    options = batch.Options(face_model=str(shared_file(FACE_MODEL)), licence='test material')
+    options = finish.Options(face_model=str(shared_file(FACE_MODEL)), licence='test material')
     records, stats = batch.annotate([str(oliver_2s)], str(out), options, progress=False)
     assert records['oliver2s']['status'] == 'skipped' and stats['frames'] == 0
     assert clip.stat().st_mtime_ns == before
-    assert not batch.is_complete(str(out), 'oliver2s', str(oliver_2s),
-                                 batch.Options(licence='test material'))
+    assert not finish.is_complete(str(out), 'oliver2s', str(oliver_2s),
+                                  finish.Options(licence='test material'))
 
 
 def test_preview_and_face_geometry_and_segments(oliver_2s, tmp_path, monkeypatch, capsys):
     """Two segments tracked side by side, faces from the mesh, and the side-by-side preview."""
     monkeypatch.setattr(batch, 'MIN_SEGMENT_FRAMES', 20)
     preview = tmp_path / 'preview.mp4'
-    batch.main(_args(str(oliver_2s), '-o', str(tmp_path / 'out'), '--jobs', '2',
-                     '--preview', str(preview), '--tracked-lengths'))
+    annotate_cli.main(_args(str(oliver_2s), '-o', str(tmp_path / 'out'), '--jobs', '2',
+                            '--preview', str(preview), '--tracked-lengths'))
     record = _record(tmp_path / 'out' / 'oliver2s')
     assert record['frames'] == 60 and record['face_source'].startswith('face-mesh geometry')
     clip = clips.load_clip(str(tmp_path / 'out' / 'oliver2s' / 'clip_000.npz'))
@@ -729,8 +731,8 @@ def test_a_short_video_trains_a_model_that_generates(tmp_path):
     from gesture_node import cli
     video = shared_file('video/oliver_half.mp4')
     data, run = tmp_path / 'data', tmp_path / 'run'
-    batch.main(_args(str(video), '-o', str(data), '--face-model',
-                     str(shared_file(FACE_MODEL)), '--licence', 'test material'))
+    annotate_cli.main(_args(str(video), '-o', str(data), '--face-model',
+                            str(shared_file(FACE_MODEL)), '--licence', 'test material'))
     (clip_path,) = clips.clip_paths(str(data))
     assert len(clips.load_clip(clip_path).sequence) >= 64       # one training window
     cli.main(['train', str(data), '-o', str(run), '--init-model', 'models/default.onnx',

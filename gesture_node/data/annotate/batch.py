@@ -47,104 +47,29 @@ sound is out of step with its picture in the file itself is flagged in the summa
 from concurrent.futures import as_completed
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict
-from dataclasses import dataclass
-import hashlib
-import json
 import math
 import multiprocessing
 import os
-import shutil
 import sys
 import threading
 import time
 
-import numpy as np
 from tqdm import tqdm
 
 from gesture_node import frames
-from gesture_node.audio import analysis
-from gesture_node.audio import features
-from gesture_node.audio import io
-from gesture_node.data import clips
-from gesture_node.data.annotate import av_sync
 from gesture_node.data.annotate import extract
 from gesture_node.data.annotate import postprocess
+from gesture_node.data.annotate.finish import _failed
+from gesture_node.data.annotate.finish import _read_record
+from gesture_node.data.annotate.finish import _write_json
+from gesture_node.data.annotate.finish import finish_video
+from gesture_node.data.annotate.finish import is_complete
+from gesture_node.data.annotate.finish import LOG
+from gesture_node.data.annotate.finish import MIN_SEGMENT_FRAMES
+from gesture_node.data.annotate.finish import Options
+from gesture_node.data.annotate.finish import TRACKER
+from gesture_node.data.annotate.finish import video_names
 from gesture_node.errors import GestureError
-
-RECORD = 'annotation.json'
-RECORD_FORMAT = 2         # 2: av_sync and av_offset
-LOG = 'annotate.log'
-MIN_SEGMENT_FRAMES = 150   # a video is split for parallel tracking into segments this long
-MAX_AV_OFFSET_S = 10.0
-TRACKER = 'MediaPipe 0.10.21 holistic (pose world landmarks, hands, face mesh)'
-
-
-@dataclass(frozen=True)
-class Options:
-    """How videos are annotated; a video is redone when these change."""
-
-    face_model: str = None          # face landmarker .task (blendshapes); None: mesh geometry
-    canonical_lengths: bool = True  # bones set to the canonical skeleton's lengths
-    max_width: int = extract.MAX_WIDTH
-    min_clip_s: float = postprocess.MIN_CLIP_S
-    subject: str = None             # None: the video's name
-    licence: str = 'unknown (not given to gesture annotate)'
-    av_offset: float = 0.0          # s the sound is late in the file (picture moved later)
-
-    def key(self):
-        """Return the options as recorded (the face model by file name)."""
-        d = asdict(self)
-        d['face_model'] = os.path.basename(self.face_model) if self.face_model else None
-        d['format'] = RECORD_FORMAT
-        return d
-
-
-def video_names(paths):
-    """Output names of ``paths``: the file stems, made unique with a hash of the full path."""
-    stems = [os.path.splitext(os.path.basename(os.fspath(p)))[0] for p in paths]
-    names = []
-    for path, stem in zip(paths, stems):
-        if stems.count(stem) > 1:
-            digest = hashlib.sha1(os.path.abspath(os.fspath(path)).encode()).hexdigest()[:6]
-            stem = f'{stem}-{digest}'
-        names.append(stem)
-    return names
-
-
-def _source_stamp(path):
-    st = os.stat(path)
-    return {'size': st.st_size, 'mtime': round(st.st_mtime, 3)}
-
-
-def _read_record(folder):
-    try:
-        with open(os.path.join(folder, RECORD)) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
-
-
-def is_complete(out_dir, name, path, options):
-    """Tell whether ``out_dir/name`` holds a finished annotation of ``path`` with ``options``."""
-    folder = os.path.join(out_dir, name)
-    record = _read_record(folder)
-    if not record or record.get('status') != 'ok':
-        return False
-    try:
-        stamp = _source_stamp(path)
-    except OSError:
-        return False
-    return (record.get('source') == stamp and record.get('options') == options.key()
-            and all(os.path.isfile(os.path.join(folder, c['file'])) for c in record['clips']))
-
-
-def _write_json(path, data):
-    tmp = path + '.tmp'
-    with open(tmp, 'w') as f:
-        json.dump(data, f, indent=2)
-        f.write('\n')
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------- worker processes
@@ -177,114 +102,6 @@ def _drain(progress_queue, bar):
         if n is None:
             return
         bar.update(n)
-
-
-# ---------------------------------------------------------------- one video's clips
-
-def _no_clip_reason(path, f, n_frames, fps, min_clip_s):
-    if not f.anchored.any() and not (f.face_conf > 0).any():
-        return f'{path}: no person found in any of its {n_frames} frames'
-    usable = f.anchored | (f.face_conf > 0)
-    return (f'{path}: a person is tracked in only {usable.sum() / fps:.1f} s, never for '
-            f'{min_clip_s:g} s at a stretch (the shortest clip kept)')
-
-
-def finish_video(path, name, tracks, out_dir, options, seconds=None):
-    """
-    Post-process one video's tracks, write its clips and record; return (record, parts).
-
-    ``seconds``: the time its tracking took (worker seconds, all segments together).
-    """
-    f = postprocess.track_frames(tracks)
-    speech, rate = io.load_audio(path, target_rate=features.SAMPLE_RATE)
-    jaw = np.where(f.face_conf > 0, f.face[:, frames.FACE['jawOpen']], np.nan)
-    sync = av_sync.estimate(f.times, jaw, speech, rate)      # the file as it is
-    if options.av_offset:
-        tracks.times = tracks.times + options.av_offset     # the preview follows too
-        f.times = f.times + options.av_offset
-    parts = postprocess.make_parts(f, tracks.fps, audio_duration=len(speech) / rate,
-                                   canonical_lengths=options.canonical_lengths,
-                                   min_clip_s=options.min_clip_s)
-    if not parts:
-        raise GestureError(_no_clip_reason(path, f, len(tracks), tracks.fps, options.min_clip_s))
-    face_source = (f'face landmarker {os.path.basename(options.face_model)} (52 blendshapes, '
-                   'head pose matrix)' if options.face_model else
-                   'face-mesh geometry (approximation: jawOpen, eyeBlink, brows; others 0)')
-    checked = tracks.faces_seen[tracks.faces_seen >= 0]
-    meta = {
-        'subject': options.subject or name,
-        'licence': options.licence,
-        'corpus': 'video',
-        'importer': 'gesture annotate',
-        'tracker': TRACKER,
-        'face': face_source,
-        'skeleton': ('canonical bone lengths' if options.canonical_lengths
-                     else 'tracked bone lengths'),
-        'video': os.path.abspath(path),
-    }
-    partial = os.path.join(out_dir, f'.{name}.partial')
-    shutil.rmtree(partial, ignore_errors=True)
-    written, jaw, loud = [], [], []
-    for k, part in enumerate(parts):
-        t = len(part.sequence)
-        first = int(round(part.start * rate))
-        samples = speech[first:first + int(features.frame_centres(t + 1)[-1])]
-        end = part.start + t / frames.FPS
-        clip = clips.Clip(part.sequence, samples, rate, part.confidence, dict(
-            meta, source=f'{os.path.basename(path)} {part.start:.2f}-{end:.2f} s',
-            start_s=round(part.start, 4), segment=k))
-        file = f'clip_{k:03d}.npz'
-        clips.save_clip(os.path.join(partial, file), clip)
-        written.append({'file': file, 'start_s': round(part.start, 3), 'frames': t,
-                        'seconds': round(t / frames.FPS, 3)})
-        face_ok = part.confidence['confidence_face'] > 0
-        jaw.append(part.sequence.face[face_ok, frames.FACE['jawOpen']])
-        loud.append(analysis.loudness_db(samples, t)[face_ok])
-    kept = sum(c['seconds'] for c in written) / 60.0
-    minutes = len(tracks) / tracks.fps / 60.0
-    multi = float(np.mean(checked > 1)) if checked.size else 0.0
-    notes = [f'more than one face in {multi:.0%} of the checked frames: MediaPipe followed '
-             'the most prominent person' if multi > 0.05 else '',
-             f'picture moved {options.av_offset:+.2f} s against the sound (--av-offset)'
-             if options.av_offset else sync.note()]
-    record = {
-        'status': 'ok', 'video': os.path.abspath(path), 'name': name,
-        'source': _source_stamp(path), 'options': options.key(),
-        'frames': len(tracks), 'fps': round(tracks.fps, 3), 'minutes': round(minutes, 4),
-        'kept_minutes': round(kept, 4), 'dropped_minutes': round(max(0.0, minutes - kept), 4),
-        'tracked': {
-            'body': float(f.anchored.mean()),
-            'left_hand': float((f.hands_conf[:, 0] > 0).mean()),
-            'right_hand': float((f.hands_conf[:, 1] > 0).mean()),
-            'face': float((f.face_conf > 0).mean()),
-        },
-        'faces': {'max': int(checked.max()) if checked.size else 0, 'more_than_one': multi},
-        'bone_lengths_tracked': postprocess.tracked_bone_lengths(f),
-        'jaw_loudness_r': analysis.pearson(np.concatenate(jaw), np.concatenate(loud))
-        if sum(map(len, jaw)) >= 3 else None,
-        'av_sync': dict(sync.record(), applied_offset_s=options.av_offset),
-        'face_source': face_source,
-        'tracking_seconds': round(seconds, 2) if seconds else None,
-        'tracking_frames_per_second': (round(len(tracks) / seconds, 2) if seconds else None),
-        'clips': written,
-        'note': '; '.join(n for n in notes if n),
-    }
-    _write_json(os.path.join(partial, RECORD), record)
-    final = os.path.join(out_dir, name)
-    if os.path.exists(final):
-        old = os.path.join(out_dir, f'.{name}.old')
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(final, old)
-        os.replace(partial, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(partial, final)
-    return record, parts
-
-
-def _failed(path, name, error):
-    return {'status': 'failed', 'video': os.path.abspath(os.fspath(path)), 'name': name,
-            'reason': str(error)}
 
 
 # ---------------------------------------------------------------- the batch
@@ -457,79 +274,3 @@ def summary_table(records):
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]) - 1)]
     return '\n'.join('  '.join(cell.ljust(w) for cell, w in zip(row, widths)) + '  ' + row[-1]
                      for row in rows).rstrip()
-
-
-def add_arguments(parser):
-    """Add the ``gesture annotate VIDEO... -o DIR`` arguments to ``parser``."""
-    parser.add_argument('videos', nargs='+', metavar='VIDEO',
-                        help='videos of one person talking (any format ffmpeg reads)')
-    parser.add_argument('-o', '--output', required=True, metavar='DIR',
-                        help='dataset folder for the clips (NAME/clip_*.npz per video)')
-    parser.add_argument('--face-model', metavar='F.task',
-                        help='MediaPipe face landmarker with blendshapes (e.g. '
-                             'face_landmarker_v2_with_blendshapes.task); without it the face '
-                             'is estimated from the face mesh by geometry')
-    parser.add_argument('--jobs', type=int, default=1, metavar='J',
-                        help='tracking worker processes (default 1)')
-    parser.add_argument('--preview', metavar='OUT.mp4',
-                        help='also write the video with the tracks drawn on it beside the 3D '
-                             'character (several videos: OUT_NAME.mp4 each)')
-    parser.add_argument('--subject', help="speaker name for the clips' meta (default: the "
-                                          'video name)')
-    parser.add_argument('--licence', default=Options.licence,
-                        help="licence of the videos, copied into every clip's meta")
-    parser.add_argument('--tracked-lengths', action='store_true',
-                        help="keep the tracker's bone lengths instead of the canonical "
-                             "skeleton's (default: canonical, as the other importers)")
-    parser.add_argument('--max-width', type=int, default=extract.MAX_WIDTH, metavar='PX',
-                        help=f'downscale wider frames before tracking (default '
-                             f'{extract.MAX_WIDTH})')
-    parser.add_argument('--av-offset', type=float, default=0.0, metavar='SECONDS',
-                        help='the sound is SECONDS late against the picture in the files '
-                             '(negative: early): move the picture that much later, for videos '
-                             'the summary flags as out of step (default 0: the timestamps)')
-    parser.add_argument('--force', action='store_true',
-                        help='redo videos that an earlier run finished')
-
-
-def preview_paths(preview, names):
-    """Where the preview of each video goes: ``preview`` itself, or OUT_NAME.mp4 for several."""
-    if not preview:
-        return {}
-    if not preview.lower().endswith('.mp4'):
-        raise GestureError(f'--preview must name a .mp4 file, not {preview!r}')
-    if len(names) == 1:
-        return {names[0]: preview}
-    stem = preview[:-4]
-    return {name: f'{stem}_{name}.mp4' for name in names}
-
-
-def main(args):
-    """Run ``gesture annotate`` with parsed ``args``."""
-    if args.max_width < 64:
-        raise GestureError(f'--max-width must be at least 64 pixels, got {args.max_width}')
-    if not abs(args.av_offset) <= MAX_AV_OFFSET_S:
-        raise GestureError(f'--av-offset must be within +-{MAX_AV_OFFSET_S:g} s, got '
-                           f'{args.av_offset:g}')
-    options = Options(face_model=args.face_model, canonical_lengths=not args.tracked_lengths,
-                      max_width=args.max_width, subject=args.subject, licence=args.licence,
-                      av_offset=args.av_offset)
-    names = video_names(args.videos)
-    previews = preview_paths(args.preview, names)
-
-    def report(line):
-        tqdm.write(f'gesture annotate: {line}', file=sys.stderr)
-
-    records, stats = annotate(args.videos, args.output, options, jobs=args.jobs,
-                              force=True if args.force else (), report=report,
-                              previews=previews)
-    for name, record in records.items():
-        if record.get('preview'):
-            print(f'{record["preview"]}: preview of {name}', file=sys.stderr)
-    print(summary_table(records))
-    if stats['frames']:
-        print(f'tracked {stats["frames"]} frames in {stats["seconds"]:.1f} s '
-              f'({stats["frames_per_second"]:.1f} frames/s with {args.jobs} job(s))')
-    failed = [r for r in records.values() if r['status'] == 'failed']
-    if failed:
-        raise GestureError(f'{len(failed)} of {len(records)} videos failed (reasons above)')
