@@ -29,7 +29,8 @@ import usb.core
 from gesture_node.drivers.dynamixel import DynamixelBus
 from gesture_node.drivers.dynamixel_table import JointConfig
 from gesture_node.drivers.emulate import RemoteUsbBackend
-from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial, MaestroUsb
+from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial
+from gesture_node.drivers.maestro_usb import MaestroUsb
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
 from gesture_node.ros.nodes.servo_controller import ServoControllerNode

@@ -26,8 +26,8 @@ import usb.util
 
 from gesture_node.drivers.emulators.maestro import EmulatedMaestro, MaestroPty, SERIAL_OVERRUN
 from gesture_node.drivers.emulators.maestro_usb import MaestroUsbBackend
-from gesture_node.drivers.maestro import (crc7, decode_errors, MaestroChannel, MaestroSerial,
-                                          MaestroUsb)
+from gesture_node.drivers.maestro import crc7, decode_errors, MaestroChannel, MaestroSerial
+from gesture_node.drivers.maestro_usb import MaestroUsb
 from gesture_node.errors import GestureError
 
 

@@ -37,7 +37,8 @@ import numpy as np
 
 from gesture_node.drivers.dynamixel import DynamixelBus
 from gesture_node.drivers.dynamixel_table import JointConfig
-from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial, MaestroUsb
+from gesture_node.drivers.maestro import MaestroChannel, MaestroSerial
+from gesture_node.drivers.maestro_usb import MaestroUsb
 from gesture_node.drivers.realtime import realtime
 from gesture_node.errors import GestureError
 from gesture_node.robot.safety import JointLimits, SafetyFilter, Watchdog
