@@ -100,13 +100,18 @@ def _cut_clips_in_time(usable, wanted, needed, window):
         if any(v < window for v in size.values()) or train < window:
             splits['train'].append(Segment(path, 0, n))
             continue
-        splits['train'].append(Segment(path, 0, train))
-        start = train
-        for split in needed:
-            start += window
-            splits[split].append(Segment(path, start, start + size[split]))
-            start += size[split]
+        _cut(splits, path, train, size, window)
     return splits
+
+
+def _cut(splits, path, train, size, window):
+    """Append [0, train) to train, then per split a gap of ``window`` and ``size[split]``."""
+    splits['train'].append(Segment(path, 0, train))
+    start = train
+    for split, n in size.items():
+        start += window
+        splits[split].append(Segment(path, start, start + n))
+        start += n
 
 
 def _cut_longest_clips(usable, wanted, needed, window):
@@ -130,13 +135,8 @@ def _cut_longest_clips(usable, wanted, needed, window):
             splits['train'].append(Segment(path, 0, n))
             continue
         size = {s: max(window, min(remaining[s], room // len(todo))) for s in todo}
-        train = n - sum(size.values()) - window * len(todo)
-        splits['train'].append(Segment(path, 0, train))
-        start = train
+        _cut(splits, path, n - sum(size.values()) - window * len(todo), size, window)
         for split in todo:
-            start += window
-            splits[split].append(Segment(path, start, start + size[split]))
-            start += size[split]
             remaining[split] -= size[split]
     return splits
 
