@@ -200,7 +200,9 @@ class Espeak:
         for kind, ms, value in self._events:
             if kind == 'word':
                 start, length = value          # characters, counted from 1
-                words.append((ms / 1000.0, text[start - 1:start - 1 + length]))
+                word = text[start - 1:start - 1 + length]
+                if word:   # espeak-ng can report a word past the end of the text (voice variants)
+                    words.append((ms / 1000.0, word))
             elif value:
                 phonemes.append(Phoneme(value, ms / 1000.0, duration,
                                         word=-1 if value.startswith('_') else len(words) - 1))
