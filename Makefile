@@ -2,6 +2,9 @@
 #
 #   make demo    speak a sentence, generate gestures, render them (into out/)
 #   make test    the whole test suite, with a virtual sound card and loopback-only DDS
+#   make ros     the upstream ROS 2 launch tooling and colcon (from ROS_VENDOR) in the venv,
+#                and a colcon workspace of the package in build/ws (make test does it too when
+#                ROS_VENDOR exists)
 #   make bench   speed and memory figures (out/bench.json)
 #   make lint    the ament linters only
 #   make clean   remove outputs and caches (make distclean also removes .venv)
@@ -22,6 +25,13 @@ DEBIAN_PACKAGES := pulseaudio pulseaudio-utils espeak-ng ffmpeg sox libportaudio
 	libasound2-plugins alsa-utils libsndfile1 libxml2-utils liburdfdom-tools
 PROFILE := $(CURDIR)/gesture_node/share/fastdds_loopback.xml
 PACKAGE_FILES := setup.py setup.cfg package.xml
+# The upstream launch/launch_ros/ros2cli sources and message packages (read-only); make ros
+# builds copies in ROS_BUILD and the colcon workspace in WORKSPACE.
+ROS_VENDOR ?= ../shared/vendor/ros2-jazzy
+ROS_BUILD := build/ros
+WORKSPACE := build/ws
+WORKSPACE_FILES := $(PACKAGE_FILES) resource/gesture_node gesture_node/share/fastdds_loopback.xml \
+	$(wildcard launch/* config/*.yaml config/*/*.yaml urdf/* models/*.onnx models/*.json rviz/*)
 
 # Loopback-only DDS for everything make starts. Fast DDS 2.x (Jazzy) reads FASTRTPS_*, 3.x
 # reads FASTDDS_*. ROS_LOCALHOST_ONLY is deprecated in Jazzy and deliberately not used.
@@ -32,7 +42,8 @@ ROS_ENV = export FASTRTPS_DEFAULT_PROFILES_FILE="$(PROFILE)" \
 	'from gesture_node.rosenv import free_domain_id; print(free_domain_id())'); \
 	export ROS_DOMAIN_ID
 
-.PHONY: setup setup-train setup-video system-packages test demo bench lint clean distclean
+.PHONY: setup setup-train setup-video system-packages ros colcon-test test demo bench lint \
+	clean distclean
 
 setup: system-packages $(VENV)/.installed
 setup-train: setup $(VENV)/.installed-train
@@ -81,7 +92,32 @@ $(VENV)/.installed-video: $(VENV)/.installed requirements-video.txt
 	$(BIN)/python -m pip install -q --no-deps -r requirements-video.txt
 	touch $@
 
-test: setup-train setup-video
+ros: setup $(WORKSPACE)/.built
+
+$(VENV)/.installed-ros: $(VENV)/.installed requirements-ros.txt tools/install_ros_tooling.sh
+	@test -d "$(ROS_VENDOR)" || { echo "make ros: no ROS 2 launch tooling in $(ROS_VENDOR)" \
+	  "(set ROS_VENDOR to the upstream sources, see README: In a ROS 2 workspace)" >&2; exit 1; }
+	$(BIN)/python -m pip install -q --no-deps -r requirements-ros.txt
+	tools/install_ros_tooling.sh "$(ROS_VENDOR)" $(VENV) $(ROS_BUILD)
+	touch $@
+
+# --symlink-install: the workspace runs the working tree's code, launch files and configs.
+$(WORKSPACE)/.built: $(VENV)/.installed-ros $(WORKSPACE_FILES)
+	mkdir -p $(WORKSPACE)
+	cd $(WORKSPACE) && PATH="$(BIN):$$PATH" \
+	  "$(BIN)/colcon" --log-base log build --paths "$(CURDIR)" --symlink-install \
+	  --build-base build --install-base install --event-handlers console_direct- >/dev/null
+	touch $@
+
+# The whole suite under `colcon test` in the workspace (as a ROS user runs it), then its counts.
+colcon-test: ros setup-train setup-video
+	@sound_card=$$(tests/start_pulseaudio.sh); eval "$$sound_card"; \
+	$(ROS_ENV); source $(WORKSPACE)/install/setup.bash; \
+	export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV)"; cd $(WORKSPACE); \
+	rc=0; colcon --log-base log test --event-handlers console_direct+ || rc=$$?; \
+	colcon test-result --test-result-base build/gesture_node --verbose; exit "$$rc"
+
+test: setup-train setup-video $(if $(wildcard $(ROS_VENDOR)),ros)
 	@sound_card=$$(tests/start_pulseaudio.sh); eval "$$sound_card"; \
 	$(ROS_ENV); \
 	echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID, sound card: $$PULSE_SERVER"; \

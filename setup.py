@@ -15,12 +15,19 @@
 """ament_python package gesture_node: `colcon build`, or `pip install -e .` in a venv (make)."""
 
 import os
+import warnings
 
 from setuptools import find_packages
 from setuptools import setup
+from setuptools.command.install_scripts import install_scripts
+
+with warnings.catch_warnings():       # setuptools < 80: develop imports pkg_resources
+    warnings.simplefilter('ignore', DeprecationWarning)
+    from setuptools.command.develop import develop
 
 PACKAGE = 'gesture_node'
 SHARE = os.path.join('share', PACKAGE)
+CLI = 'gesture'
 
 # Node shells, `ros2 run gesture_node NAME`: NAME -> gesture_node.ros.<module>:main.
 # The generator node is `gesture_generator` because `gesture` is the command-line tool.
@@ -33,6 +40,29 @@ NODES = {
     'dynamixel_driver': 'dynamixel_driver_node',
     'servo_controller': 'servo_controller_node',
 }
+
+
+def cli_in_bin(command, folder_attribute):
+    """
+    ``command`` writing the CLI to PREFIX/bin where the ament layout puts scripts in lib/PACKAGE.
+
+    colcon installs console scripts into lib/PACKAGE (setup.cfg), where ``ros2 run`` and ``ros2
+    pkg executables`` look for nodes; the CLI is not a node, so it goes to bin/ (on PATH once the
+    workspace is sourced). pip installs (wheels, ``pip install -e``) keep every script in bin/.
+    """
+    class Command(command):
+        def write_script(self, script_name, *args, **kwargs):
+            folder = getattr(self, folder_attribute)
+            ament = os.path.normpath(folder).endswith(os.path.join('lib', PACKAGE))
+            if script_name != CLI or not ament:
+                return super().write_script(script_name, *args, **kwargs)
+            bin_folder = os.path.normpath(os.path.join(folder, '..', '..', 'bin'))
+            setattr(self, folder_attribute, bin_folder)
+            try:
+                return super().write_script(script_name, *args, **kwargs)
+            finally:
+                setattr(self, folder_attribute, folder)
+    return Command
 
 
 def share_files(folder, suffixes=None, recursive=False):
@@ -59,20 +89,24 @@ setup(
         *share_files('config', recursive=True),
         *share_files('urdf', recursive=True),
         *share_files('models', suffixes=('.onnx', '.json')),
+        *share_files('rviz', suffixes=('.rviz',)),
     ],
     # Runtime dependencies come from package.xml (rosdep) or requirements.txt (make), as in
     # every ament_python package; pip is not asked to resolve them.
     install_requires=['setuptools'],
-    extras_require={'train': ['torch==2.13.0', 'onnx==1.23.2']},
+    # `test`: colcon test runs pytest when the package names it as a test dependency.
+    extras_require={'train': ['torch==2.13.0', 'onnx==1.23.2'], 'test': ['pytest']},
     python_requires='>=3.10',
     zip_safe=False,
     maintainer='gesture_node contributors',
     maintainer_email='maintainers@users.noreply.gesturenode.example',
     description='Co-speech gestures for robots and avatars (Habibie et al., IVA 2021).',
     license='Apache-2.0',
+    cmdclass={'install_scripts': cli_in_bin(install_scripts, 'install_dir'),
+              'develop': cli_in_bin(develop, 'script_dir')},
     entry_points={
         'console_scripts': [
-            'gesture = gesture_node.cli:main',
+            f'{CLI} = gesture_node.cli:main',
             *(f'{name} = gesture_node.ros.{module}:main' for name, module in NODES.items()),
         ],
     },

@@ -1,7 +1,7 @@
 # Parameters of the audio_player node (ros2 run gesture_node audio_player --ros-args
 # --params-file config/audio_player.yaml -p file:=speech.wav). Values here are the defaults;
 # set exactly one of file, say and bag.
-audio_player:
+/**/audio_player:
   ros__parameters:
     file: ''                 # WAV/FLAC/OGG/MP3
     say: ''                  # text for espeak-ng

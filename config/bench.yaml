@@ -10,7 +10,7 @@ gesture_run:
     nodes: [microphone, gesture]
     params_files: [microphone.yaml, audio_player.yaml, gesture.yaml]
 
-audio_player:
+/**/audio_player:
   ros__parameters:
     loop: true                # one endless utterance: every 15 Hz stamp is expected
     # Scheduled mode needs each frame's future audio (receptive field 66 frames + 5 of

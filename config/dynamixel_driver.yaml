@@ -1,7 +1,7 @@
 # dynamixel_driver lifecycle node (gesture_node/ros/dynamixel_driver_node.py).
 # Without hardware: `gesture emulate dynamixel --ids 1-25` prints a port to use here (all
 # emulated servos are one model, so use a joint map whose servos are all of that model).
-dynamixel_driver:
+/**/dynamixel_driver:
   ros__parameters:
     port: /dev/ttyUSB0              # serial port of the bus (U2D2, USB2Dynamixel)
     baud_rate: 1000000

@@ -1,7 +1,7 @@
 # gesture node (gesture_node/ros/gesture_node.py): audio/mfcc -> gesture/body|hands|face|markers.
 # ROS 2 params file: ros2 run gesture_node gesture_generator --ros-args --params-file
 # config/gesture.yaml. Values here are the defaults.
-gesture:
+/**/gesture:
   ros__parameters:
     model: ''                 # generator .onnx (its .json card beside it); '' = the bundled one
     mode: live                # live (microphone, bounded latency) or scheduled (audio known ahead)

@@ -12,20 +12,20 @@ gesture_run:
     params_files: [audio_player.yaml, microphone.yaml, gesture.yaml, retarget.yaml,
                    servo_controller.yaml]
 
-audio_player:
+/**/audio_player:
   ros__parameters:
     say: Hello! I am a robot, and I move my arms and my head when I talk.
     lead_s: 6.5               # scheduled mode: 4.7 s of future audio per frame, see sim.yaml
 
-gesture:
+/**/gesture:
   ros__parameters:
     mode: scheduled
 
-retarget:
+/**/retarget:
   ros__parameters:
     joint_map: small_servo_robot
 
-servo_controller:
+/**/servo_controller:
   ros__parameters:
     joint_map: small_servo_robot
     port: /dev/ttyACM0

@@ -1,6 +1,6 @@
 # Parameters of the microphone node (ros2 run gesture_node microphone --ros-args
 # --params-file config/microphone.yaml). Values here are the node's defaults.
-microphone:
+/**/microphone:
   ros__parameters:
     device: ''               # PortAudio input: name, index or '' (default); 'pulse' = PulseAudio
     sample_rate: 48000       # capture rate (Hz), resampled to 16 kHz

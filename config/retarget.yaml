@@ -1,6 +1,6 @@
 # retarget node (gesture_node/ros/retarget_node.py): gesture frames -> joint_commands.
 # ROS 2 params file: ros2 run gesture_node retarget --ros-args --params-file config/retarget.yaml
-retarget:
+/**/retarget:
   ros__parameters:
     joint_map: social_robot         # bundled robot (config/robots/NAME.yaml) or a YAML path
     delay_s: 0.1                    # jitter buffer: frames play at their stamp + delay_s

@@ -1,7 +1,7 @@
 # servo_controller node (gesture_node/ros/servo_controller_node.py): hobby servos on a Maestro.
 # Without hardware: `gesture emulate maestro` prints a port; `gesture emulate maestro --usb`
 # prints a socket path for usb_emulator (with usb: true).
-servo_controller:
+/**/servo_controller:
   ros__parameters:
     port: /dev/ttyACM0              # the Maestro Command Port (or TTL serial)
     usb: false                      # native USB interface (pyusb) instead of the serial port

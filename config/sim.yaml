@@ -14,7 +14,7 @@ gesture_run:
     params_files: [audio_player.yaml, microphone.yaml, gesture.yaml, retarget.yaml,
                    sim_robot.yaml]
 
-audio_player:
+/**/audio_player:
   ros__parameters:
     say: Hello! I am a robot, and I move my arms and my head when I talk.
     # Scheduled mode needs each frame's future audio (receptive field 66 frames + 5 of
@@ -22,14 +22,14 @@ audio_player:
     # the frames 1.77 s, the 0.2 s target plus room for a stalled process (see bench.yaml).
     lead_s: 6.5
 
-gesture:
+/**/gesture:
   ros__parameters:
     mode: scheduled           # audio known ahead: frames equal the offline generator's
 
-retarget:
+/**/retarget:
   ros__parameters:
     joint_map: social_robot
 
-sim_robot:
+/**/sim_robot:
   ros__parameters:
     joint_map: social_robot

@@ -1,5 +1,5 @@
 # sim_robot node (gesture_node/ros/sim_robot_node.py): URDF robot with servo dynamics.
-sim_robot:
+/**/sim_robot:
   ros__parameters:
     joint_map: social_robot         # its URDF and rest pose; '' with robot_description_file
     robot_description_file: ''      # URDF to simulate ('' = the joint map's robot)

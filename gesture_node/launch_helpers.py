@@ -27,12 +27,14 @@ config (config/sim.yaml or config/dynamixel.yaml, the files ``gesture run`` uses
         return launch_description(ARGUMENTS, 'sim.yaml', nodes)
 
 :func:`launch_description` declares the arguments (``use_sim_time`` is required of every
-launch file) and runs ``nodes`` in an OpaqueFunction. :meth:`Launch.node` starts a package
+launch file) plus COMMON_ARGUMENTS (``publish_tf``, ``rviz``) and runs ``nodes`` in an
+OpaqueFunction. :meth:`Launch.node` starts a package
 node by its ROS name (its executable from gesture_node.run.NODE_TYPES) with the parameters
 config/NODE.yaml, then the graph config, then ``use_sim_time`` and the overrides, all from the
 installed share folder. :meth:`Launch.robot_display` is robot_state_publisher with the URDF's
 text as ``robot_description`` plus the static transform that places ``gesture_body`` beside the
-robot's root link.
+robot's root link (both C++ nodes of a ROS install; ``publish_tf:=false`` leaves them out),
+and with ``rviz:=true`` rviz2 showing rviz/gesture_node.rviz.
 
 ``launch``, ``launch_ros`` and ``ament_index_python`` are imported inside the functions, when
 ``ros2 launch`` runs them: importing this module (the core package, its tests) needs none.
@@ -45,6 +47,12 @@ from gesture_node.run import NODE_TYPES
 
 PACKAGE = 'gesture_node'
 GESTURE_BODY_OFFSET_Y = '1.0'     # gesture_body is placed 1 m to the robot's left (m)
+RVIZ_CONFIG = 'gesture_node.rviz'
+COMMON_ARGUMENTS = (
+    ('publish_tf', 'true', 'start robot_state_publisher and the gesture_body static transform '
+     '(false: leave out these C++ nodes, e.g. where they are not installed)'),
+    ('rviz', 'false', 'start rviz2 with rviz/gesture_node.rviz (robot model, TF, skeleton)'),
+)
 TRUE_WORDS = ('true', '1', 'yes', 'on')
 FALSE_WORDS = ('false', '0', 'no', 'off')
 
@@ -122,12 +130,21 @@ class Launch:
             return path, f.read()
 
     def robot_display(self, robot):
-        """Return robot_state_publisher for ``robot`` and the static transform of gesture_body."""
+        """
+        Return robot_state_publisher for ``robot`` and the static transform of gesture_body.
+
+        ``publish_tf:=false`` leaves both out, ``rviz:=true`` adds rviz2.
+        """
         from launch_ros.actions import Node
         from gesture_node.robot_model import RobotModel
         path, urdf = self.urdf(robot)
         root = RobotModel.from_string(urdf, path).root
-        return [
+        rviz = [Node(package='rviz2', executable='rviz2', name='rviz2', output='screen',
+                     arguments=['-d', os.path.join(self.share, 'rviz', RVIZ_CONFIG), '-f', root],
+                     parameters=[{'use_sim_time': self.sim_time}])] if self.flag('rviz') else []
+        if not self.flag('publish_tf'):
+            return rviz
+        return rviz + [
             Node(package='robot_state_publisher', executable='robot_state_publisher',
                  name='robot_state_publisher', output='screen',
                  parameters=[{'robot_description': urdf, 'use_sim_time': self.sim_time}]),
@@ -150,6 +167,7 @@ def launch_description(arguments, graph_config, nodes):
     names = [name for name, _, _ in arguments]
     if 'use_sim_time' not in names:
         raise GestureError('a gesture_node launch file must declare use_sim_time')
+    arguments = list(arguments) + [a for a in COMMON_ARGUMENTS if a[0] not in names]
 
     def make_nodes(context):
         return nodes(Launch(context.launch_configurations, graph_config))

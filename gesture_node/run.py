@@ -25,8 +25,12 @@ them)::
         params_files: [audio_player.yaml, gesture.yaml]        # optional, relative to this file
     /**:                                                       # optional: for every node
       ros__parameters: {use_sim_time: false}
-    gesture:                                                   # per node, by ROS node name
+    /**/gesture:                                               # per node, by ROS node name
       ros__parameters: {mode: scheduled}
+
+A node's block may be keyed ``NAME``, ``/NAME`` or ``/**/NAME``; the bundled files use
+``/**/NAME``, which rcl applies to the node in any namespace (``PushRosNamespace``,
+``-r __ns:=/robot1``), where ``NAME`` alone reaches only ``/NAME``.
 
 A node's parameters are, in order of precedence: ``--set NODE.PARAM=VALUE`` (VALUE typed by
 YAML, then converted to the parameter's declared type), the source options, the node's block in
@@ -51,6 +55,7 @@ from gesture_node.errors import GestureError
 
 GRAPH_KEY = 'gesture_run'
 ALL_NODES = '/**'
+ANY_NAMESPACE = '/**/'
 PARAMS_KEY = 'ros__parameters'
 COMMON_PARAMETERS = {'use_sim_time': False}    # declared by every rclpy node
 
@@ -179,13 +184,29 @@ def flatten(params, prefix=''):
     return flat
 
 
+def node_name(key):
+    """Return the node a params-file key names: ``gesture``, ``/gesture``, ``/**/gesture``."""
+    key = str(key)
+    if key == ALL_NODES:
+        return key
+    if key.startswith(ANY_NAMESPACE):
+        key = key[len(ANY_NAMESPACE):]
+    return key.strip('/')
+
+
+def node_parameters(data, name):
+    """Return the ros__parameters of node ``name``'s block in a loaded params file ({} if none)."""
+    blocks = [block for key, block in data.items() if node_name(key) == name]
+    return {k: v for block in blocks for k, v in ((block or {}).get(PARAMS_KEY) or {}).items()}
+
+
 def _blocks(path, data):
     """Return {node name or '/**': parameters} of a params file (the graph key left out)."""
     blocks = {}
     for key, block in data.items():
         if key == GRAPH_KEY:
             continue
-        name = key if key == ALL_NODES else str(key).strip('/')
+        name = node_name(key)
         if not isinstance(block, dict) or PARAMS_KEY not in block:
             raise GestureError(f'{path}: {key!r} has no {PARAMS_KEY} (ROS 2 params-file format)')
         params = block[PARAMS_KEY] or {}

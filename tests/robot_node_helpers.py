@@ -26,6 +26,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 import yaml
 
+from gesture_node import run
+
 # Best-effort like the sensor-data profile the audio/mfcc publishers offer, with a queue deep
 # enough that a test's slow spin on a loaded machine does not drop messages (depth 5 does).
 DEEP_SENSOR_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -142,8 +144,8 @@ def config_parameters(node_name):
     """Return the ros__parameters of config/NODE_NAME.yaml as a dict of (type, value)."""
     with open(CONFIG / f'{node_name}.yaml') as f:
         data = yaml.safe_load(f)
-    assert list(data) == [node_name], f'config/{node_name}.yaml is for {list(data)}'
-    return {k: (type(v), v) for k, v in data[node_name]['ros__parameters'].items()}
+    assert list(data) == [f'/**/{node_name}'], f'config/{node_name}.yaml is for {list(data)}'
+    return {k: (type(v), v) for k, v in run.node_parameters(data, node_name).items()}
 
 
 def declared_defaults(params):

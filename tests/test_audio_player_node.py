@@ -37,7 +37,7 @@ import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
 from conftest import rclpy_context
-from gesture_node import bags, features
+from gesture_node import bags, features, run
 from gesture_node.audio import load_audio
 from gesture_node.audio_source import LiveCapture
 from gesture_node.errors import GestureError
@@ -387,5 +387,5 @@ def test_main_exits_nonzero_with_one_line():
 def test_params_file_holds_the_defaults():
     """config/audio_player.yaml is a ROS 2 params file with exactly the declared defaults."""
     loaded = yaml.safe_load((REPO / 'config' / 'audio_player.yaml').read_text())
-    params = loaded['audio_player']['ros__parameters']
+    params = run.node_parameters(loaded, 'audio_player')
     assert params == {p.name: p.default for p in audio_player_node.PARAMS}

@@ -32,6 +32,7 @@ import yaml
 from conftest import shared_file
 from gesture_node import frames
 from gesture_node import graph_bench
+from gesture_node import run
 from gesture_node.errors import GestureError
 
 SECONDS = 8.0
@@ -103,8 +104,8 @@ def test_scheduled_frames_come_ahead_of_their_stamps(result):
     # frame cannot leave earlier than lead_s - 4.73 s before its stamp (its input is not there
     # yet). How much later it leaves, late frames and the 200 ms target depend on the load of
     # the machine: benchmark figures (graph_bench.TARGETS), not asserted here.
-    lead_s = yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text())[
-        'audio_player']['ros__parameters']['lead_s']
+    lead_s = run.node_parameters(yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text()),
+                                 'audio_player')['lead_s']
     earliest_ms = (lead_s - (66 + 5) / frames.FPS) * 1e3
     assert result['scheduled_lead_ms_min'] <= result['scheduled_lead_ms_p50'] <= (
         earliest_ms + 50.0)

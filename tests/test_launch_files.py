@@ -187,12 +187,8 @@ def names_set_by(path, node_name):
     """Return ({parameter: value} of the node's own block, {...} of the ``/**`` block)."""
     data = yaml.safe_load(path.read_text())
 
-    def block(*keys):
-        found = {}
-        for key in keys:
-            found.update(run.flatten((data.get(key) or {}).get('ros__parameters') or {}))
-        return found
-    return block(node_name, f'/{node_name}'), block('/**')
+    return (run.flatten(run.node_parameters(data, node_name)),
+            run.flatten(run.node_parameters(data, '/**')))
 
 
 def test_there_are_launch_files():
@@ -372,8 +368,9 @@ def test_node_params_files_hold_the_defaults(name):
     """config/NODE.yaml lists every parameter of the node with its default, typed as declared."""
     path = REPO / 'config' / f'{name}.yaml'
     data = yaml.safe_load(path.read_text())
-    assert set(data) == {name}, f'{path.name} should configure the {name} node only'
-    block = run.flatten(data[name]['ros__parameters'])
+    assert set(data) == {f'/**/{name}'}, f'{path.name} should configure the {name} node only, '\
+        'in any namespace'
+    block = run.flatten(run.node_parameters(data, name))
     module = importlib.import_module(f'gesture_node.ros.{run.NODE_TYPES[name].module}')
     defaults = {p.name: p.default for p in module.PARAMS}
     assert set(block) == set(defaults), set(block) ^ set(defaults)

@@ -41,6 +41,7 @@ from sensor_msgs.msg import Image
 import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
+from gesture_node import run
 from gesture_node.audio import load_audio
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
@@ -216,5 +217,5 @@ def test_main_exits_nonzero_with_one_line():
 def test_params_file_holds_the_defaults():
     """config/microphone.yaml is a ROS 2 params file with exactly the declared defaults."""
     loaded = yaml.safe_load((REPO / 'config' / 'microphone.yaml').read_text())
-    params = loaded['microphone']['ros__parameters']
+    params = run.node_parameters(loaded, 'microphone')
     assert params == {p.name: p.default for p in microphone_node.PARAMS}
