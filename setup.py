@@ -33,6 +33,7 @@ CLI = 'gesture'
 # The generator node is `gesture_generator` because `gesture` is the command-line tool.
 NODES = {
     'microphone': 'microphone_node',
+    'audio_topic': 'audio_topic_node',
     'audio_player': 'audio_player_node',
     'gesture_generator': 'gesture_node',
     'retarget': 'retarget_node',

@@ -82,6 +82,7 @@ class NodeType:
 # subscribers exist.
 NODE_TYPES = {
     'microphone': NodeType('microphone', 'microphone_node', 'MicrophoneNode'),
+    'audio_topic': NodeType('audio_topic', 'audio_topic_node', 'AudioTopicNode'),
     'audio_player': NodeType('audio_player', 'audio_player_node', 'AudioPlayerNode'),
     'gesture': NodeType('gesture_generator', 'gesture_node', 'GestureNode'),
     'retarget': NodeType('retarget', 'retarget_node', 'RetargetNode'),
@@ -91,7 +92,7 @@ NODE_TYPES = {
     'servo_controller': NodeType('servo_controller', 'servo_controller_node',
                                  'ServoControllerNode'),
 }
-SOURCES = ('audio_player', 'microphone')
+SOURCES = ('audio_player', 'microphone', 'audio_topic')
 
 
 @dataclass

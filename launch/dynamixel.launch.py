@@ -31,6 +31,8 @@ GRAPH = 'dynamixel.yaml'
 ARGUMENTS = (
     ('port', '/dev/ttyUSB0', 'serial port of the Dynamixel bus (U2D2, USB2Dynamixel)'),
     ('baud_rate', '1000000', 'bus baud rate'),
+    ('latency_timer_ms', '16.0', 'USB-serial latency timer (ms): 16 is the FTDI default, 1 with '
+                                 'setserial low_latency'),
     ('robot', 'social_robot', 'bundled robot with Dynamixel bindings: urdf/ROBOT.urdf and '
                               'config/robots/ROBOT.yaml'),
     ('device', '', "PortAudio input device: name, index or '' for the default"),
@@ -47,7 +49,8 @@ def nodes(launch):
         launch.node('gesture', mode='live', model=launch.arg('model')),
         launch.node('retarget', joint_map=robot),
         launch.node('dynamixel_driver', port=launch.arg('port'),
-                    baud_rate=launch.number('baud_rate', int), joint_map=robot),
+                    baud_rate=launch.number('baud_rate', int),
+                    latency_timer_ms=launch.number('latency_timer_ms'), joint_map=robot),
         *launch.robot_display(robot),
     ]
 

@@ -55,6 +55,14 @@ def shared_file(relative):
     return path
 
 
+@pytest.fixture
+def domain(tmp_path):
+    """Yield a fresh ROS domain for ros2 children: ``probe``, ``env()`` (ros2_helpers)."""
+    from ros2_helpers import fresh_domain
+    with fresh_domain(tmp_path) as fresh:
+        yield fresh
+
+
 @contextlib.contextmanager
 def rclpy_context():
     """Initialise a fresh rclpy Context (one DDS participant) and shut it down afterwards."""

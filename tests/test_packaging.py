@@ -44,7 +44,8 @@ EXEC_DEPENDS = {
 TEST_DEPENDS = {'ament_copyright', 'ament_flake8', 'ament_pep257', 'ament_xmllint',
                 'python3-pytest'}
 NODE_MODULES = {
-    'microphone': 'microphone_node', 'audio_player': 'audio_player_node',
+    'microphone': 'microphone_node', 'audio_topic': 'audio_topic_node',
+    'audio_player': 'audio_player_node',
     'gesture_generator': 'gesture_node', 'retarget': 'retarget_node',
     'sim_robot': 'sim_robot_node', 'dynamixel_driver': 'dynamixel_driver_node',
     'servo_controller': 'servo_controller_node'}
@@ -97,7 +98,7 @@ ROSDEP_KEYS = {
     'yaml': 'python3-yaml', 'serial': 'python3-serial', 'usb': 'python3-usb',
     'tqdm': 'python3-tqdm', 'PIL': 'python3-pil', 'soundfile': 'python3-soundfile',
     'onnxruntime': 'python3-onnxruntime-pip', 'sounddevice': 'python3-sounddevice-pip',
-    'rosbags': 'python3-rosbags-pip'}
+    'rosbags': 'python3-rosbags-pip', 'audio_common_msgs': 'audio_common_msgs'}
 # ... or a pinned pip requirement for the optional parts (training, video, benchmarks).
 PIP_ONLY = {'torch': ('requirements-train.txt', 'torch'), 'onnx': ('requirements.txt', 'onnx'),
             'mediapipe': ('requirements-video.txt', 'mediapipe'),

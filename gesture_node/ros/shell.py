@@ -16,7 +16,10 @@
 What the robot-side node shells share: ``main()`` and declared, validated parameters.
 
 ``run_node`` does rclpy.init(args), builds the node, spins it until Ctrl-C, SIGTERM or an
-external shutdown, then destroys it (a driver turns torque off there) and shuts rclpy down.
+external shutdown (rclpy's signal handlers shut the context down; Ctrl-C raises no
+KeyboardInterrupt, which could land inside rclpy's conversion of a message and end the node
+with a traceback, and what the executor raises once the context is gone is that stop), then
+destroys it (a driver turns torque off there) and shuts rclpy down.
 A GestureError while building the node (bad parameters, no such joint map) is one line on
 stderr and exit status 1.
 
@@ -28,6 +31,7 @@ node's ``apply(name, value)``.
 """
 
 from dataclasses import dataclass
+import signal
 import sys
 
 from rcl_interfaces.msg import FloatingPointRange
@@ -45,6 +49,7 @@ from gesture_node.errors import GestureError
 
 def run_node(node_class, name, args=None, multithreaded=False):
     """Spin one ``node_class()`` until shutdown; return the process exit status."""
+    signal.signal(signal.SIGINT, lambda signum, frame: None)    # rclpy's handler shuts down
     rclpy.init(args=args)
     node = None
     try:
@@ -57,6 +62,10 @@ def run_node(node_class, name, args=None, multithreaded=False):
     except GestureError as e:
         print(f'{name}: error: {e}', file=sys.stderr)
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # the signal shut the context down while the executor was using it: a clean stop
     finally:
         if node is not None:
             node.destroy_node()

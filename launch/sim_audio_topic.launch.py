@@ -1,0 +1,54 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A simulated robot gesturing live to audio on a ROS topic (audio_common_msgs).
+
+    ros2 launch gesture_node sim_audio_topic.launch.py
+    ros2 launch gesture_node sim_audio_topic.launch.py stamped:=true
+
+audio_topic (audio + audio_info, or audio_stamped, as audio_common's audio_capture publishes
+them) -> gesture (live) -> retarget -> sim_robot, with robot_state_publisher for RViz and
+gesture_body placed beside the robot. Parameters: config/NODE.yaml, then config/sim.yaml,
+then the launch arguments (gesture_node.launch_helpers).
+"""
+
+from gesture_node.launch_helpers import launch_description
+
+GRAPH = 'sim.yaml'
+ARGUMENTS = (
+    ('stamped', 'false', 'take audio_stamped (AudioDataStamped) instead of audio (AudioData)'),
+    ('robot', 'social_robot', 'bundled robot: urdf/ROBOT.urdf and config/robots/ROBOT.yaml'),
+    ('model', '', "generator .onnx ('' = the bundled models/default.onnx)"),
+    ('lookahead_ms', '300.0', 'future audio a frame waits for (latency against accuracy)'),
+    ('use_sim_time', 'false', 'run every node on /clock'),
+)
+
+
+def nodes(launch):
+    """Return the nodes of the graph."""
+    robot = launch.arg('robot')
+    return [
+        launch.node('audio_topic', stamped=launch.flag('stamped')),
+        launch.node('gesture', mode='live', model=launch.arg('model'),
+                    lookahead_ms=launch.number('lookahead_ms')),
+        launch.node('retarget', joint_map=robot),
+        launch.node('sim_robot', joint_map=robot),
+        *launch.robot_display(robot),
+    ]
+
+
+def generate_launch_description():
+    """Declare the arguments; the nodes are made once their values are known."""
+    return launch_description(ARGUMENTS, GRAPH, nodes)
