@@ -114,7 +114,8 @@ colcon-test: ros setup-train setup-video
 	@sound_card=$$(tests/start_pulseaudio.sh); eval "$$sound_card"; \
 	$(ROS_ENV); source $(WORKSPACE)/install/setup.bash; \
 	export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV)"; cd $(WORKSPACE); \
-	rc=0; colcon --log-base log test --event-handlers console_direct+ || rc=$$?; \
+	rc=0; colcon --log-base log test --paths "$(CURDIR)" --build-base build \
+	  --install-base install --event-handlers console_direct+ || rc=$$?; \
 	colcon test-result --test-result-base build/gesture_node --verbose; exit "$$rc"
 
 test: setup-train setup-video $(if $(wildcard $(ROS_VENDOR)),ros)

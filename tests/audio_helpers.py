@@ -34,9 +34,10 @@ import pytest
 
 from gesture_node import features
 from gesture_node.audio import write_wav
+from shared_folder import SHARED_DATA
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SHARED_SPEECH = REPO.parent / 'shared' / 'data' / 'speech' / 'lj'
+SHARED_SPEECH = SHARED_DATA / 'speech' / 'lj'
 SPEECH_CLIP = 'LJ001-0174.wav'      # 3.4 s of read English speech, 16 kHz mono
 TTS_TEXT = 'The robot raises both hands, then it points at the door and nods twice.'
 

@@ -23,6 +23,7 @@ import signal
 import pytest
 
 from gesture_node import rosenv
+from shared_folder import SHARED_DATA
 
 # Loopback-only DDS and a domain of our own, before any test imports rclpy.
 rosenv.configure_ros_environment(
@@ -36,7 +37,6 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SHARED_DATA = pathlib.Path(os.environ.get('GESTURE_SHARED_DATA', REPO.parent / 'shared' / 'data'))
 
 
 @pytest.fixture

@@ -103,6 +103,7 @@ def eval_data(tmp_path_factory):
 @pytest.fixture(scope='module')
 def encoder(tmp_path_factory):
     """Train an FGD encoder briefly on six shippable clips and one BEAT2-like one."""
+    pytest.importorskip('torch', reason='torch (the training extra) trains the FGD encoder')
     folder = tmp_path_factory.mktemp('fgd_train')
     write_clips(folder, 6, seconds=10.0, seed=10)
     clips.save_clip(os.path.join(folder, 'beat2_like.npz'),
@@ -221,6 +222,7 @@ def test_fgd_encoder_refuses_a_changed_onnx(encoder, tmp_path):
 
 
 def test_fgd_encoder_needs_shippable_data(tmp_path):
+    pytest.importorskip('torch', reason='torch (the training extra) trains the FGD encoder')
     write_clips(tmp_path, 1, seconds=6.0, licence='CC BY-NC 4.0')
     with pytest.raises(GestureError, match='no clip with a licence that allows shipped'):
         fgd.train_fgd_encoder(str(tmp_path), str(tmp_path / 'e.onnx'), steps=1, progress=False)
@@ -235,6 +237,7 @@ def test_shippable_licences():
 
 
 def test_sync_test_learns_audio_locked_motion(eval_data, tmp_path):
+    pytest.importorskip('torch', reason='torch (the training extra) trains the sync test')
     train = write_clips(tmp_path / 'train', 4, seconds=20.0, seed=200)
     train_clips = [c.decoder_arrays(c.sequence) for c in evaluate.load_eval_clips(train)]
     held = [c.decoder_arrays(c.sequence) for c in evaluate.load_eval_clips(eval_data)]
