@@ -75,7 +75,7 @@ def test_symlink_install_links_the_source_tree(colcon_env):
 
 
 def test_plain_build_layout_nodes_in_lib_the_cli_in_bin(colcon_env, tmp_path):
-    """colcon build (a copy): nodes in lib/gesture_node, the CLI in bin/ on PATH, share files."""
+    """A plain colcon build: nodes in lib/gesture_node, the CLI in bin/ on PATH, share files."""
     source = tmp_path / 'ws' / 'src' / 'gesture_node'
     shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(
         '.venv', 'build', 'install', 'log', 'out', '.git', '__pycache__', '*.egg-info'))
@@ -103,7 +103,7 @@ def collected(env, path):
 
 
 def test_colcon_test_runs_pytest_and_test_result_counts(colcon_env, tmp_path):
-    """colcon test (pytest, the `test` extra) on one test file; colcon test-result counts it."""
+    """A colcon test runs pytest (the `test` extra); colcon test-result counts its tests."""
     if not (WORKSPACE / '.built').is_file():
         pytest.skip(f'{WORKSPACE} was not built by make ros')
     results = tmp_path / 'results'
