@@ -15,9 +15,8 @@
 """
 The launch files, their shared helper and the configs, checked against the package.
 
-The real ``launch``/``launch_ros`` cannot be installed here: PyPI has no ros-jazzy-launch,
-ros-jazzy-launch-ros or launch-ros (its ``launch`` is an unrelated 2017 application launcher)
-and Debian bookworm packages only ROS 1's roslaunch. So each launch file runs with stand-in
+These checks need no ROS install (PyPI has no ros-jazzy-launch or ros-jazzy-launch-ros; its
+``launch`` is an unrelated 2017 application launcher): each launch file runs with stand-in
 modules (injected in sys.modules) that record every DeclareLaunchArgument and Node and check
 what the real constructors of Humble/Jazzy accept: a text default, Node keywords, parameters
 as params-file paths or dicts of plain values, arguments as text. The OpaqueFunction runs with
@@ -26,7 +25,8 @@ must name an executable setup.py installs (or robot_state_publisher / tf2_ros), 
 file must exist and be installed, every parameter it sets must be declared by that node (its
 PARAMS, which the node really declares: checked by building the nodes with rcl reading the
 same params files) and of the declared type. docs/ros_interfaces.md must list every launch
-argument and every parameter.
+argument and every parameter. tests/test_ros2_launch.py runs the launch files under the real
+``ros2 launch`` where ``make ros`` could install it.
 """
 
 import importlib.util

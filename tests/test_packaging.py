@@ -220,7 +220,7 @@ def test_console_scripts_whose_module_exists_import_and_have_main(distribution):
 def test_requirements_are_exact_pins():
     """requirements*.txt pin every package exactly; numpy stays below 2, torch is 2.13.0."""
     pins = {}
-    for name in ('requirements.txt', 'requirements-train.txt'):
+    for name in ('requirements.txt', 'requirements-train.txt', 'requirements-ros.txt'):
         for line in (REPO / name).read_text().splitlines():
             line = line.split('#')[0].strip()
             if not line or line.startswith('-r '):
