@@ -115,7 +115,7 @@ $(WORKSPACE)/.built: $(VENV)/.installed-ros $(WORKSPACE_FILES)
 # The whole suite under `colcon test` in the workspace (as a ROS user runs it), then its counts.
 colcon-test: ros setup-train setup-video
 	@sound_card=$$(tests/start_pulseaudio.sh); eval "$$sound_card"; \
-	$(ROS_ENV); source $(WORKSPACE)/install/setup.bash; \
+	$(ROS_ENV); set +u; source $(WORKSPACE)/install/setup.bash; set -u; \
 	export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV)"; cd $(WORKSPACE); \
 	rc=0; colcon --log-base log test --paths "$(CURDIR)" --build-base build \
 	  --install-base install --event-handlers console_direct+ || rc=$$?; \

@@ -42,6 +42,7 @@ from gesture_node.audio import resample
 
 INFO_PERIOD_S = 1.0
 MP3_BITRATE = 64        # kbit/s
+PUBLISHER_DEPTH = 10    # as audio_capture
 
 
 def encoded(path, coding, rate, channels):
@@ -73,8 +74,9 @@ def main(argv=None):
                                args.channels)
     rclpy.init()
     node = rclpy.create_node('publish_audio')
-    audio = node.create_publisher(AudioData, 'audio', 10)
-    stamped = node.create_publisher(AudioDataStamped, 'audio_stamped', 10)
+    # audio_capture's depth is 10: a subscriber busy for 10 chunks would lose audio there
+    audio = node.create_publisher(AudioData, 'audio', PUBLISHER_DEPTH)
+    stamped = node.create_publisher(AudioDataStamped, 'audio_stamped', PUBLISHER_DEPTH)
     info_publisher = node.create_publisher(AudioInfo, 'audio_info', 1)
     info = AudioInfo(channels=args.channels, sample_rate=args.rate, sample_format='S16LE',
                      bitrate=MP3_BITRATE, coding_format=args.coding)

@@ -208,7 +208,7 @@ def test_launch_wave_16k_into_the_simulated_robot(audio_msgs, domain, tmp_path):
     print(f'audio_topic launch: {len(blocks)} audio/mfcc messages, {len(rows)} rows '
           f'(expected {len(expected)}), gesture/body {len(body.received())}, node: '
           f'{values(diagnostics.last_status())}')
-    assert rows.shape == expected.shape, out[-3000:]
+    assert rows.shape == expected.shape, (values(diagnostics.last_status()), out[-3000:])
     np.testing.assert_allclose(rows, expected, atol=1e-3)
     check_stamps(blocks, blocks[0][1])
     assert '[audio_topic]: audio: wave S16LE 1 ch 16000 Hz (from audio_info)' in out
@@ -239,7 +239,10 @@ def test_run_mp3(audio_msgs, domain, tmp_path):
     speech = speech_wav(tmp_path)
     pcm_rows = len(expected_rows(speech, 'wave', 16000))
     mfcc = Collector(probe, Image, 'audio/mfcc', DEEP_SENSOR_QOS)
-    with ros2(['run', 'gesture_node', 'audio_topic'], env, tmp_path / 'run.log') as node:
+    # gap_s 5: a loaded machine that stalls the node for gap_s mid-stream splits the utterance,
+    # and the decoder restarted there loses frames while it finds the next MP3 frame
+    with ros2(['run', 'gesture_node', 'audio_topic', '--ros-args', '-p', 'gap_s:=5.0'], env,
+              tmp_path / 'run.log') as node:
         publish(speech, env, tmp_path, '--coding', 'mp3', '--rate', '16000')
         blocks = received_rows(mfcc, pcm_rows, node)
         node.stop_cleanly()

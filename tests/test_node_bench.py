@@ -85,7 +85,10 @@ def test_a_users_thread_count_is_kept():
 
 def test_console_scripts_are_found_and_a_missing_one_is_one_line():
     path = node_bench.console_script('gesture_generator')
-    assert os.access(path, os.X_OK) and 'gesture_node.ros.gesture_node' in open(path).read()
+    text = open(path).read()     # pip's script imports the module, setuptools develop's
+    assert os.access(path, os.X_OK) and (  # (colcon --symlink-install) names the entry point
+        'gesture_node.ros.gesture_node' in text
+        or "'console_scripts', 'gesture_generator'" in text)
     with pytest.raises(GestureError, match='no no_such_node executable in .*colcon build'):
         node_bench.console_script('no_such_node')
 

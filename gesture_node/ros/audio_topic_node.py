@@ -48,7 +48,7 @@ from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
 from gesture_node.ros.shell import declare, Param, run_node
 
-AUDIO_DEPTH = 100        # reliable, like audio_capture's publishers (depth 10): none dropped
+AUDIO_DEPTH = 100        # reliable, deeper than audio_capture's publishers (10)
 MAX_HELD = 500           # chunks kept while no format is known (the oldest go first)
 POLL_S = 0.02            # decoded mp3 audio and the end of an utterance are looked for
 REPORT_S = 0.25         # diagnostics values refreshed this often (published at 1 Hz)
