@@ -23,6 +23,7 @@ import signal
 import pytest
 
 from gesture_node.ros import environment
+from shared_folder import SHARED_DATA
 
 # Loopback-only DDS and a domain of our own, before any test imports rclpy.
 environment.configure_ros_environment(
@@ -36,7 +37,6 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SHARED_DATA = pathlib.Path(os.environ.get('GESTURE_SHARED_DATA', REPO.parent / 'shared' / 'data'))
 
 
 @pytest.fixture
@@ -53,6 +53,14 @@ def shared_file(relative):
     if not path.exists():
         pytest.skip(f'{path} not found (set GESTURE_SHARED_DATA to the shared data folder)')
     return path
+
+
+@pytest.fixture
+def domain(tmp_path):
+    """Yield a fresh ROS domain for ros2 children: ``probe``, ``env()`` (ros2_helpers)."""
+    from ros2_helpers import fresh_domain
+    with fresh_domain(tmp_path) as fresh:
+        yield fresh
 
 
 @contextlib.contextmanager

@@ -43,6 +43,7 @@ from gesture_node.audio.capture import LiveCapture
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
+from gesture_node.ros import run
 from gesture_node.ros.nodes import audio_player
 from gesture_node.ros.nodes.audio_player import AudioPlayerNode
 from robot_node_helpers import DEEP_SENSOR_QOS, DiagnosticsCollector, overrides
@@ -389,5 +390,5 @@ def test_main_exits_nonzero_with_one_line():
 def test_params_file_holds_the_defaults():
     """config/audio_player.yaml is a ROS 2 params file with exactly the declared defaults."""
     loaded = yaml.safe_load((REPO / 'config' / 'audio_player.yaml').read_text())
-    params = loaded['audio_player']['ros__parameters']
+    params = run.node_parameters(loaded, 'audio_player')
     assert params == {p.name: p.default for p in audio_player.PARAMS}

@@ -33,6 +33,7 @@ from conftest import shared_file
 from gesture_node import frames
 from gesture_node.bench import ros_graph
 from gesture_node.errors import GestureError
+from gesture_node.ros import run
 
 SECONDS = 8.0
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -103,8 +104,8 @@ def test_scheduled_frames_come_ahead_of_their_stamps(result):
     # it: a frame cannot leave earlier than lead_s - that before its stamp (its input is not
     # there yet). How much later it leaves, late frames and the 200 ms target depend on the load of
     # the machine: benchmark figures (ros_graph.TARGETS), not asserted here.
-    lead_s = yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text())[
-        'audio_player']['ros__parameters']['lead_s']
+    lead_s = run.node_parameters(yaml.safe_load((REPO / 'config' / 'bench.yaml').read_text()),
+                                 'audio_player')['lead_s']
     earliest_ms = lead_s * 1e3 - result['scheduled_lookahead_ms']
     assert result['scheduled_lead_ms_min'] <= result['scheduled_lead_ms_p50'] <= (
         earliest_ms + 50.0)

@@ -44,6 +44,7 @@ from audio_helpers import best_alignment, private_pulseaudio, speech_wav
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
+from gesture_node.ros import run
 from gesture_node.ros.nodes import microphone
 from gesture_node.ros.nodes.microphone import MicrophoneNode
 from robot_node_helpers import Collector, DEEP_SENSOR_QOS, DiagnosticsCollector, overrides
@@ -216,5 +217,5 @@ def test_main_exits_nonzero_with_one_line():
 def test_params_file_holds_the_defaults():
     """config/microphone.yaml is a ROS 2 params file with exactly the declared defaults."""
     loaded = yaml.safe_load((REPO / 'config' / 'microphone.yaml').read_text())
-    params = loaded['microphone']['ros__parameters']
+    params = run.node_parameters(loaded, 'microphone')
     assert params == {p.name: p.default for p in microphone.PARAMS}

@@ -44,7 +44,8 @@ EXEC_DEPENDS = {
 TEST_DEPENDS = {'ament_copyright', 'ament_flake8', 'ament_pep257', 'ament_xmllint',
                 'python3-pytest'}
 NODE_MODULES = {
-    'microphone': 'microphone', 'audio_player': 'audio_player',
+    'microphone': 'microphone', 'audio_topic': 'audio_topic',
+    'audio_player': 'audio_player',
     'gesture_generator': 'gesture', 'retarget': 'retarget',
     'sim_robot': 'sim_robot', 'dynamixel_driver': 'dynamixel_driver',
     'servo_controller': 'servo_controller'}
@@ -97,7 +98,7 @@ ROSDEP_KEYS = {
     'yaml': 'python3-yaml', 'serial': 'python3-serial', 'usb': 'python3-usb',
     'tqdm': 'python3-tqdm', 'PIL': 'python3-pil', 'soundfile': 'python3-soundfile',
     'onnxruntime': 'python3-onnxruntime-pip', 'sounddevice': 'python3-sounddevice-pip',
-    'rosbags': 'python3-rosbags-pip'}
+    'rosbags': 'python3-rosbags-pip', 'audio_common_msgs': 'audio_common_msgs'}
 # ... or a pinned pip requirement for the optional parts (training, video, benchmarks).
 PIP_ONLY = {'torch': ('requirements-train.txt', 'torch'), 'onnx': ('requirements.txt', 'onnx'),
             'mediapipe': ('requirements-video.txt', 'mediapipe'),
@@ -219,7 +220,7 @@ def test_console_scripts_whose_module_exists_import_and_have_main(distribution):
 def test_requirements_are_exact_pins():
     """requirements*.txt pin every package exactly; numpy stays below 2, torch is 2.13.0."""
     pins = {}
-    for name in ('requirements.txt', 'requirements-train.txt'):
+    for name in ('requirements.txt', 'requirements-train.txt', 'requirements-ros.txt'):
         for line in (REPO / name).read_text().splitlines():
             line = line.split('#')[0].strip()
             if not line or line.startswith('-r '):

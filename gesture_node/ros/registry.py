@@ -38,10 +38,11 @@ class NodeType:
         return {**COMMON_PARAMETERS, **{p.name: p.default for p in module.PARAMS}}
 
 
-# ROS node name -> node type. Sources (audio_player, microphone) start last, after their
-# subscribers exist.
+# ROS node name -> node type. Sources (audio_player, microphone, audio_topic) start last,
+# after their subscribers exist.
 NODE_TYPES = {
     'microphone': NodeType('microphone', 'microphone', 'MicrophoneNode'),
+    'audio_topic': NodeType('audio_topic', 'audio_topic', 'AudioTopicNode'),
     'audio_player': NodeType('audio_player', 'audio_player', 'AudioPlayerNode'),
     'gesture': NodeType('gesture_generator', 'gesture', 'GestureNode'),
     'retarget': NodeType('retarget', 'retarget', 'RetargetNode'),
@@ -49,4 +50,4 @@ NODE_TYPES = {
     'dynamixel_driver': NodeType('dynamixel_driver', 'dynamixel_driver', 'DynamixelDriverNode'),
     'servo_controller': NodeType('servo_controller', 'servo_controller', 'ServoControllerNode'),
 }
-SOURCES = ('audio_player', 'microphone')
+SOURCES = ('audio_player', 'microphone', 'audio_topic')
