@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 import yaml
 
-from gesture_node import run
+from gesture_node.ros import run
 
 # Best-effort like the sensor-data profile the audio/mfcc publishers offer, with a queue deep
 # enough that a test's slow spin on a loaded machine does not drop messages (depth 5 does).
@@ -83,7 +83,7 @@ class Collector:
     def __init__(self, node, msg_type, topic, qos=10):
         self.messages = []
         self._lock = threading.Lock()
-        node.create_subscription(msg_type, topic, self._on_message, qos)
+        self.subscription = node.create_subscription(msg_type, topic, self._on_message, qos)
 
     def _on_message(self, msg):
         with self._lock:

@@ -164,8 +164,10 @@ def expected_rows(speech, coding, rate, channels=1):
     return features.mfcc(resample(q.astype(np.float32) / 32768.0, rate, 16000))
 
 
-def publish(speech, env, tmp_path, *args):
-    """Run tests/publish_audio.py to its end; return its stdout."""
+def publish(speech, env, tmp_path, *args, mfcc=None):
+    """Run tests/publish_audio.py to its end (once ``mfcc`` hears the node); return its stdout."""
+    if mfcc is not None:    # best effort: rows the node sends before the probe matched are lost
+        assert wait_until(lambda: mfcc.subscription.get_publisher_count() > 0, UP_S, step=0.1)
     out = subprocess.run([sys.executable, str(PUBLISHER), str(speech), *args], env=env,
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -200,7 +202,7 @@ def test_launch_wave_16k_into_the_simulated_robot(audio_msgs, domain, tmp_path):
     diagnostics = DiagnosticsCollector(probe, 'audio_topic: input')
     with ros2(['launch', 'gesture_node', 'sim_audio_topic.launch.py', NO_TF], env,
               tmp_path / 'launch.log') as launch:
-        publish(speech, env, tmp_path, '--coding', 'wave', '--rate', '16000')
+        publish(speech, env, tmp_path, '--coding', 'wave', '--rate', '16000', mfcc=mfcc)
         blocks = received_rows(mfcc, len(expected), launch)
         assert wait_until(lambda: body.received() and states.received(), UP_S, step=0.1)
         wait_until(lambda: diagnostics.statuses(), UP_S, step=0.1)
@@ -224,7 +226,7 @@ def test_run_stamped_stereo_44k(audio_msgs, domain, tmp_path):
     with ros2(['run', 'gesture_node', 'audio_topic', '--ros-args', '-p', 'stamped:=true'], env,
               tmp_path / 'run.log') as node:
         out = publish(speech, env, tmp_path, '--coding', 'wave', '--rate', '44100',
-                      '--channels', '2')
+                      '--channels', '2', mfcc=mfcc)
         blocks = received_rows(mfcc, len(expected), node)
         node.stop_cleanly()
     t0 = float(out.split('first stamp ')[1].split()[0])
@@ -244,7 +246,7 @@ def test_run_mp3(audio_msgs, domain, tmp_path):
     # and the decoder restarted there loses frames while it finds the next MP3 frame
     with ros2(['run', 'gesture_node', 'audio_topic', '--ros-args', '-p', 'gap_s:=5.0'], env,
               tmp_path / 'run.log') as node:
-        publish(speech, env, tmp_path, '--coding', 'mp3', '--rate', '16000')
+        publish(speech, env, tmp_path, '--coding', 'mp3', '--rate', '16000', mfcc=mfcc)
         blocks = received_rows(mfcc, pcm_rows, node)
         node.stop_cleanly()
     rows = np.concatenate([r for r, _ in blocks])
