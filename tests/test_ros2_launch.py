@@ -38,7 +38,7 @@ import yaml
 
 from audio_helpers import private_pulseaudio, speech_wav
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
-from gesture_node.drivers.emulators.dynamixel_bus import servos_of_joint_map
+from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
 from gesture_node.drivers.emulators.maestro import MaestroPty
 from gesture_node.ros import registry
 from robot_node_helpers import Collector, DEEP_SENSOR_QOS, wait_until
