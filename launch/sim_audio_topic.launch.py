@@ -45,7 +45,7 @@ def nodes(launch):
                     lookahead_ms=launch.number('lookahead_ms')),
         launch.node('retarget', joint_map=robot),
         launch.node('sim_robot', joint_map=robot),
-        *launch.robot_display(robot),
+        *launch.robot_display(robot, simulated=True),
     ]
 
 
