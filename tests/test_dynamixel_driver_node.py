@@ -336,7 +336,9 @@ def test_default_map_drives_its_emulated_bus(ros_context):
             for servo_id, target in ((1, 0.1), (6, 0.3), (7, 0.4)):   # XM540, XL330s
                 assert wait_until(lambda: abs(angle(emu, servo_id) - target) < 0.01, 5.0)
             assert wait_until(lambda: states.last() is not None, 2.0)
-            assert node.diagnostics.message == '20 servos answering'
+            # once the single command is older than the watchdog, the driver eases to rest
+            # and says so after the bus summary (a slow machine gets there first)
+            assert node.diagnostics.message.startswith('20 servos answering')
         assert states.last().name == [n for n, s in load_joint_map('social_robot').joints.items()
                                       if s.dynamixel is not None]
         assert wait_until(lambda: torque_of_all() == {0}, 2.0)   # destroy_node
