@@ -10,4 +10,6 @@
     gain_db: 0.0             # fixed gain
     vad_threshold_db: -40.0  # voice activity threshold, dBFS of 20 ms frames
     gap_s: 0.5               # no audio this long (or a stamp this far off) ends an utterance
+    deltas: auto             # MFCC deltas: backward (live model), centered (offline model),
+                             # auto = those of the live gesture node's bundled model
     frame_id: audio

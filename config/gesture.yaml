@@ -4,8 +4,10 @@
 /**/gesture:
   ros__parameters:
     model: ''                 # generator .onnx (its .json card beside it); '' = the bundled one
+                              # (live mode: models/live.onnx, scheduled: models/default.onnx)
     mode: live                # live (microphone, bounded latency) or scheduled (audio known ahead)
-    lookahead_ms: 300.0       # live: future audio a frame waits for; scheduled: receptive field
+    lookahead_ms: -1.0        # live: future audio a frame waits for; -1 = the model's own (a
+                              # live model's card; 300 for an offline model); scheduled: exact
     smoothing: auto           # auto (live: causal, scheduled: centered), centered, causal, none
     threads: 1                # onnxruntime intra-op threads
     rest_ease_s: 0.5          # ease to the rest pose over this long when an utterance ends

@@ -13,4 +13,6 @@
     reconnect_s: 1.0         # first retry after the device is lost, doubling ...
     reconnect_max_s: 8.0     # ... up to this
     stall_s: 1.0             # no audio for this long = device lost
+    deltas: auto             # MFCC deltas: backward (live model), centered (offline model),
+                             # auto = those of the live gesture node's bundled model
     frame_id: microphone

@@ -55,7 +55,7 @@ def run_demo(text=None, out_dir='out', model_path=None, robot=DEMO_ROBOT, size=(
     samples = io.normalize_loudness(tts.speak(text), features.SAMPLE_RATE)
     _stage(3, total, f'generating gestures for {len(samples) / features.SAMPLE_RATE:.1f} s of '
                      f'speech with {model.name}')
-    seq = model.generate(features.mfcc(samples))
+    seq = model.generate(model.features(samples))
     os.makedirs(out_dir, exist_ok=True)
     npz, wav, mp4 = (os.path.join(out_dir, f'demo.{ext}') for ext in ('npz', 'wav', 'mp4'))
     _stage(4, total, f'writing {npz} and {wav}')

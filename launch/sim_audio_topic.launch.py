@@ -30,8 +30,9 @@ GRAPH = 'sim.yaml'
 ARGUMENTS = (
     ('stamped', 'false', 'take audio_stamped (AudioDataStamped) instead of audio (AudioData)'),
     ('robot', 'social_robot', 'bundled robot: urdf/ROBOT.urdf and config/robots/ROBOT.yaml'),
-    ('model', '', "generator .onnx ('' = the bundled models/default.onnx)"),
-    ('lookahead_ms', '300.0', 'future audio a frame waits for (latency against accuracy)'),
+    ('model', '', "generator .onnx ('' = the bundled models/live.onnx, made for a microphone)"),
+    ('lookahead_ms', '-1', "future audio a frame waits for: -1 = the model's own (a live "
+     "model's card; 300 ms for an offline model)"),
     ('use_sim_time', 'false', 'run every node on /clock'),
 )
 
@@ -40,7 +41,8 @@ def nodes(launch):
     """Return the nodes of the graph."""
     robot = launch.arg('robot')
     return [
-        launch.node('audio_topic', stamped=launch.flag('stamped')),
+        launch.node('audio_topic', stamped=launch.flag('stamped'),
+                    deltas=launch.mfcc_deltas(launch.arg('model'))),
         launch.node('gesture', mode='live', model=launch.arg('model'),
                     lookahead_ms=launch.number('lookahead_ms')),
         launch.node('retarget', joint_map=robot),

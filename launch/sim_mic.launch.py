@@ -16,7 +16,8 @@
 A simulated robot gesturing live to the microphone.
 
     ros2 launch gesture_node sim_mic.launch.py
-    ros2 launch gesture_node sim_mic.launch.py device:=pulse lookahead_ms:=200
+    ros2 launch gesture_node sim_mic.launch.py device:=pulse
+    ros2 launch gesture_node sim_mic.launch.py model:=models/default.onnx lookahead_ms:=300
 
 microphone -> gesture (live) -> retarget -> sim_robot, with robot_state_publisher for RViz
 and gesture_body placed beside the robot. Parameters: config/NODE.yaml, then config/sim.yaml
@@ -29,8 +30,9 @@ GRAPH = 'sim.yaml'
 ARGUMENTS = (
     ('device', '', "PortAudio input device: name, index or '' for the default"),
     ('robot', 'social_robot', 'bundled robot: urdf/ROBOT.urdf and config/robots/ROBOT.yaml'),
-    ('model', '', "generator .onnx ('' = the bundled models/default.onnx)"),
-    ('lookahead_ms', '300.0', 'future audio a frame waits for (latency against accuracy)'),
+    ('model', '', "generator .onnx ('' = the bundled models/live.onnx, made for a microphone)"),
+    ('lookahead_ms', '-1', "future audio a frame waits for: -1 = the model's own (a live "
+     "model's card; 300 ms for an offline model)"),
     ('use_sim_time', 'false', 'run every node on /clock'),
 )
 
@@ -39,7 +41,8 @@ def nodes(launch):
     """Return the nodes of the graph."""
     robot = launch.arg('robot')
     return [
-        launch.node('microphone', device=launch.arg('device')),
+        launch.node('microphone', device=launch.arg('device'),
+                    deltas=launch.mfcc_deltas(launch.arg('model'))),
         launch.node('gesture', mode='live', model=launch.arg('model'),
                     lookahead_ms=launch.number('lookahead_ms')),
         launch.node('retarget', joint_map=robot),

@@ -258,7 +258,7 @@ def test_scheduled_frames_after_their_stamp_are_late(model, speech_mfcc):
 
 @pytest.mark.parametrize('kwargs, words', [
     ({'mode': 'offline'}, 'mode'), ({'smoothing': 'box'}, 'smoothing'),
-    ({'lookahead_ms': -1.0}, 'lookahead_ms'), ({'rest_ease_s': float('nan')}, 'rest_ease_s'),
+    ({'lookahead_ms': -0.5}, 'lookahead_ms'), ({'rest_ease_s': float('nan')}, 'rest_ease_s'),
     ({'stream_timeout_s': 0.0}, 'stream_timeout_s'),
 ])
 def test_bad_settings(model, kwargs, words):

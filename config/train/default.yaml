@@ -11,6 +11,8 @@ model:                      # U-Net generator and discriminator channel widths (
   decoder_widths: [192, 192, 128, 128, 96, 96, 64]
   discriminator_widths: [64, 64, 128, 128, 256, 256]
   out_kernel: 1
+  lookahead: -1             # -1: the paper's symmetric U-Net; 0..3: a live model that sees only
+                            # this many frames of future input (config/train/live.yaml)
 
 lstm:                       # method lstm only: one LSTM + linear layer per modality
   hidden: 200

@@ -77,12 +77,13 @@ class LiveCapture:
     def __init__(self, device='', sample_rate=48000, channels=1, block_ms=20.0, gain_db=0.0,
                  agc=False, vad_threshold_db=-40.0, latency_ms=100.0, reconnect_s=1.0,
                  reconnect_max_s=8.0, stall_s=1.0, start_timeout_s=5.0, clock=time.time,
-                 stream_class=None):
+                 stream_class=None, deltas='centered'):
         """
         Set the capture up; ``start()`` (or the first ``poll()``) opens the device.
 
         ``stream_class`` replaces sounddevice.InputStream (same constructor and callback), for
-        tests that emulate a sound card.
+        tests that emulate a sound card. ``deltas``: the MFCC delta variant ('centered', or
+        'backward' for a live model: 64 ms instead of 197 ms of feature latency).
         """
         for name, value, lo, hi in (('sample_rate', sample_rate, 8000, 192000),
                                     ('channels', channels, 1, 32),
@@ -106,7 +107,7 @@ class LiveCapture:
         self.vad = VoiceActivityDetector(vad_threshold_db)
         self.agc = RunningLoudness() if agc else None
         self.resampler = StreamingResampler(self.sample_rate, SAMPLE_RATE)
-        self.mfcc = features.StreamingMFCC()
+        self.mfcc = features.StreamingMFCC(deltas)
         self._queue = deque()
         self._lock = threading.Lock()
         self._stream = None

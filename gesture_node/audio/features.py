@@ -34,8 +34,13 @@ derivative of each of those 14 = 28 (the paper's input).
   no liftering (the network normalises each column anyway).
 * Log energy: log of the sum of squares of the *un-windowed* frame samples (floor 1e-10), a
   plain loudness track that the window shape does not colour.
-* Deltas: regression over ±2 frames, d_k = sum_i i (s_{k+i} - s_{k-i}) / 10, with the first
-  and last frame replicated at the edges (as HTK and python_speech_features do).
+* Centred deltas (``deltas='centered'``, the paper's): regression over ±2 frames,
+  d_k = sum_i i (s_{k+i} - s_{k-i}) / 10, with the first and last frame replicated at the edges
+  (as HTK and python_speech_features do). A frame waits two hops (133 ms) for its deltas.
+* Deltas (``deltas='backward'``, the live models'): the same least-squares slope over the five
+  frames k-4..k, d_k = sum_i i (s_{k-2+i} - s_{k-2-i}) / 10 (the first frame replicated before
+  the audio): a frame needs no audio after its own window, so it is ready 1024 samples (64 ms)
+  after its centre. The card of a model records which deltas it was trained on.
 
 ``mfcc`` is the offline, vectorised version; ``StreamingMFCC`` takes blocks of any size and
 returns the same rows (within 1e-5) as they complete. ``FeatureNormalizer`` holds the
@@ -60,6 +65,7 @@ FMIN = 0.0
 FMAX = 8000.0
 LOG_FLOOR = 1e-10
 DELTA_WIDTH = 2                 # regression over ±2 frames
+DELTAS = ('centered', 'backward')
 STD_FLOOR = 1e-3
 _CHUNK_FRAMES = 512             # offline: frames per FFT batch (bounded memory on long audio)
 
@@ -127,7 +133,19 @@ def _deltas(padded):
     return ((padded[3:-1] - padded[1:-3]) + 2.0 * (padded[4:] - padded[:-4])) / 10.0
 
 
-def _with_deltas(static, base, first, stop):
+def check_deltas(deltas):
+    """Return ``deltas`` if it names a delta variant (DELTAS); GestureError otherwise."""
+    if deltas not in DELTAS:
+        raise GestureError(f'deltas must be one of {", ".join(DELTAS)}, not {deltas!r}')
+    return deltas
+
+
+def _delta_reach(deltas):
+    """(frames before, frames after) frame k that its delta reads."""
+    return (DELTA_WIDTH, DELTA_WIDTH) if deltas == 'centered' else (2 * DELTA_WIDTH, 0)
+
+
+def _with_deltas(static, base, first, stop, deltas='centered'):
     """
     Feature rows [first, stop): static rows and their deltas.
 
@@ -135,7 +153,8 @@ def _with_deltas(static, base, first, stop):
     there is, and it and frame 0 are replicated past the edges for the deltas.
     """
     last = base + len(static) - 1
-    rows = np.clip(np.arange(first - DELTA_WIDTH, stop + DELTA_WIDTH), 0, last) - base
+    before, after = _delta_reach(deltas)
+    rows = np.clip(np.arange(first - before, stop + after), 0, last) - base
     delta = _deltas(static[rows])
     return np.concatenate([static[first - base:stop - base], delta], axis=1).astype(np.float32)
 
@@ -153,8 +172,9 @@ def _check_audio(x, what='audio'):
     return x
 
 
-def mfcc(audio_16k):
+def mfcc(audio_16k, deltas='centered'):
     """Offline features of mono 16 kHz audio: (num_frames(n), 28) float32."""
+    check_deltas(deltas)
     x = _check_audio(audio_16k)
     count = num_frames(x.size)
     if count == 0:
@@ -166,7 +186,23 @@ def mfcc(audio_16k):
         static_features(windows[centres[i:i + _CHUNK_FRAMES]])
         for i in range(0, count, _CHUNK_FRAMES)
     ])
-    return _with_deltas(static, 0, 0, count)
+    return _with_deltas(static, 0, 0, count, deltas)
+
+
+def live_mfcc(audio_16k):
+    """Offline features with backward deltas (the live models' input)."""
+    return mfcc(audio_16k, deltas='backward')
+
+
+def mfcc_latency_samples(deltas='centered'):
+    """
+    Return how many samples after frame k's centre its feature row waits for.
+
+    1024 + two hops (3158, 197 ms) with centred deltas, 1024 (64 ms) with backward deltas.
+    """
+    after = _delta_reach(check_deltas(deltas))[1]
+    hops = int(np.max(frame_centres(FPS + after, after) - frame_centres(FPS))) if after else 0
+    return HALF_WINDOW + hops
 
 
 class StreamingMFCC:
@@ -174,19 +210,24 @@ class StreamingMFCC:
     Incremental ``mfcc``: push blocks of any size, get the frames as they complete.
 
     Static frame k is computed once sample c_k + 1023 has arrived; its row (with deltas) is
-    returned once static frame k + 2 exists. ``flush`` ends the stream (zero padding and edge
-    replication exactly as offline) and resets the extractor for a new stream. Only one
-    window of samples and the last few static rows are kept, so memory and the cost of a
-    push do not grow with the stream.
+    returned once static frame k + 2 exists (``deltas='backward'``: at once). ``flush`` ends the
+    stream (zero padding and edge replication exactly as offline) and resets the extractor for
+    a new stream. Only one window of samples and the last few static rows are kept, so memory
+    and the cost of a push do not grow with the stream.
 
     ``latency_samples``: frame k is returned at the latest when c_k + latency_samples samples
-    have arrived (1024 for the window's second half + two hops for the delta), 3158 = 197 ms.
+    have arrived (1024 for the window's second half + two hops for centred deltas): 3158 =
+    197 ms, or 1024 = 64 ms with backward deltas (:func:`mfcc_latency_samples`).
     """
 
-    latency_samples = HALF_WINDOW + int(np.max(frame_centres(FPS + 2, 2) - frame_centres(FPS)))
+    latency_samples = mfcc_latency_samples('centered')
 
-    def __init__(self):
-        """Start a fresh stream."""
+    def __init__(self, deltas='centered'):
+        """Start a fresh stream computing ``deltas`` ('centered' or 'backward') deltas."""
+        self.deltas = check_deltas(deltas)
+        self.latency_samples = mfcc_latency_samples(deltas)
+        self._wait = _delta_reach(deltas)[1]
+        self._keep = _delta_reach(deltas)[0]
         self.reset()
 
     def reset(self):
@@ -210,7 +251,7 @@ class StreamingMFCC:
         self._received += x.size
         # static frame k is ready when c_k + 1024 <= received, i.e. c_k < received - 1023
         self._compute_static(num_frames(self._received - HALF_WINDOW + 1))
-        return self._emit(self.n_static - DELTA_WIDTH)
+        return self._emit(self.n_static - self._wait)
 
     def flush(self):
         """End the stream: return the remaining rows as offline ``mfcc`` would, then reset."""
@@ -238,9 +279,9 @@ class StreamingMFCC:
         first = self.frames_emitted
         if stop <= first:
             return np.zeros((0, FEATURE_DIM), np.float32)
-        rows = _with_deltas(self._static, self._base, first, stop)
+        rows = _with_deltas(self._static, self._base, first, stop, self.deltas)
         self.frames_emitted = stop
-        keep_from = max(self._base, stop - DELTA_WIDTH)
+        keep_from = max(self._base, stop - self._keep)
         self._static = self._static[keep_from - self._base:]
         self._base = keep_from
         return rows

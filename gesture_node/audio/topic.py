@@ -223,12 +223,12 @@ class TopicAudio:
     regularly, which ends a segment after ``gap_s`` without audio.
     """
 
-    def __init__(self, gain_db=0.0, vad_threshold_db=-40.0, gap_s=0.5):
-        """Set the gain (dB), the VAD threshold (dBFS) and the silence that ends a segment."""
+    def __init__(self, gain_db=0.0, vad_threshold_db=-40.0, gap_s=0.5, deltas='centered'):
+        """Set gain (dB), VAD threshold (dBFS), segment-ending silence and MFCC ``deltas``."""
         self.gain = db_to_gain(gain_db)
         self.vad = VoiceActivityDetector(vad_threshold_db)
         self.gap_s = float(gap_s)
-        self.mfcc = features.StreamingMFCC()
+        self.mfcc = features.StreamingMFCC(deltas)
         self.format = None
         self._decoder = None
         self._resampler = None

@@ -47,7 +47,7 @@ MAX_MISMATCH = 2          # motion and audio feature frame counts may differ by 
 MIN_COVERAGE = 0.5        # keep a window if at least one part's mask mean reaches this
 PARTS = ('face', 'body', 'hands')
 ARRAYS = ('mfcc',) + PARTS + tuple(f'{p}_mask' for p in PARTS)
-FEATURES = {'mfcc': features.mfcc}
+FEATURES = {'mfcc': features.mfcc, 'mfcc_live': features.live_mfcc}
 
 log = logging.getLogger(__name__)
 
@@ -241,7 +241,8 @@ class WindowDataset:
     Windows of ``window`` frames every ``stride`` frames over clips or clip segments.
 
     ``source``: a dataset folder, or a list of clip paths and/or :class:`Segment` s (e.g. one
-    split of :func:`split_clips`). ``features``: the audio features, 'mfcc' (28 per frame).
+    split of :func:`split_clips`). ``features``: the audio features, 'mfcc' (28 per frame) or
+    'mfcc_live' (the same with backward deltas, for live models).
     Windows where no part's mask averages ``min_coverage`` are dropped. Clips (segments) shorter
     than a window are skipped with a warning; GestureError if no window is left.
     """

@@ -333,7 +333,7 @@ def _evaluate_set(models, data, eval_clips, encoder, encoder_path, sync, log):
     for name, (path, model) in zip(_row_names(models), models):
         rows[name] = []
         for i, clip in enumerate(eval_clips, start=1):
-            rows[name].append(model.generate(clip.mfcc))
+            rows[name].append(model.generate(model.features_like(clip.audio, clip.mfcc)))
             log(f'{name}: generated [{i}/{len(eval_clips)}] {clip.name}')
     rows[MEAN_POSE] = [mean_pose_sequence(models[0][1].card, len(c.sequence))
                        for c in eval_clips]

@@ -173,7 +173,8 @@ def evaluate_speech(rows_models, paths, real_sequences, mean_pose, log=None):
         log(f'speech: {len(speech)} files, {seconds:.1f} s')
     rows = {}
     for name, model in rows_models:
-        rows[name] = sequence_metrics([model.generate(c.mfcc) for c in speech], speech)
+        rows[name] = sequence_metrics(
+            [model.generate(model.features_like(c.audio, c.mfcc)) for c in speech], speech)
         if log:
             log(f'speech: {name} done')
     rows['mean pose'] = sequence_metrics([mean_pose(len(c.mfcc)) for c in speech], speech)

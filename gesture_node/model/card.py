@@ -20,11 +20,14 @@ Fields (all required):
 
 * ``format_version`` (int), ``name``, ``created`` (ISO 8601 UTC),
 * ``frame_layout``: ``body_joints``, ``hand_joints``, ``face_blendshapes`` (frames.py's names),
-* ``fps`` (15) and ``features``: the MFCC settings the network was trained on,
+* ``fps`` (15) and ``features``: the MFCC settings the network was trained on, ``deltas``
+  included ('centered', or 'backward' for live models; a card without it is centred),
 * ``input_normalization``: ``mean``/``std`` of the 28 features,
 * ``output_normalization``: ``mean``/``std`` per decoder (``face`` 52, ``body`` 42, ``hands`` 126);
   the network predicts (x - mean) / std,
 * ``model_config`` (model.ModelConfig.to_dict()), ``receptive_field``, ``pooling_factor``,
+* ``lookahead`` (optional, default ``receptive_field``): the frames of future input an output
+  frame depends on; a live model's is small and is the least lookahead it can stream with,
 * ``onnx_sha256``: the hash of the ONNX file this card describes,
 * ``training`` (free-form: data and how it was made, iterations, wall time) and ``metrics``.
 
@@ -58,11 +61,27 @@ def frame_layout():
             'face_blendshapes': list(frames.FACE_BLENDSHAPES)}
 
 
-def feature_config():
+def feature_config(deltas='centered'):
     """Return the MFCC settings of gesture_node.audio.features, as recorded in a card."""
     return {'sample_rate': features.SAMPLE_RATE, 'window': features.WINDOW,
             'n_fft': features.N_FFT, 'n_mels': features.N_MELS, 'n_mfcc': features.N_MFCC,
-            'fmin': features.FMIN, 'fmax': features.FMAX, 'feature_dim': features.FEATURE_DIM}
+            'fmin': features.FMIN, 'fmax': features.FMAX, 'feature_dim': features.FEATURE_DIM,
+            'deltas': features.check_deltas(deltas)}
+
+
+def card_deltas(card):
+    """Return the MFCC delta variant a card's network reads ('centered' when unrecorded)."""
+    return card['features'].get('deltas', 'centered')
+
+
+def card_lookahead(card):
+    """Return the frames of future input a card's network depends on (its minimum lookahead)."""
+    return int(card.get('lookahead', card['receptive_field']))
+
+
+def is_live(card):
+    """Tell whether a card describes a live model (it sees less future than its past)."""
+    return card_lookahead(card) < int(card['receptive_field'])
 
 
 def output_dims():
@@ -121,7 +140,8 @@ def card_path(onnx_path):
 
 
 def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
-              input_normalization, output_normalization, training=None, metrics=None):
+              input_normalization, output_normalization, training=None, metrics=None,
+              lookahead=None, deltas='centered'):
     """Assemble a card dict (normalisations as to_dict() dicts or objects with one)."""
     def as_dict(n):
         return n.to_dict() if hasattr(n, 'to_dict') else dict(n)
@@ -131,13 +151,14 @@ def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
         'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
         'frame_layout': frame_layout(),
         'fps': frames.FPS,
-        'features': feature_config(),
+        'features': feature_config(deltas),
         'input_normalization': as_dict(input_normalization),
         'output_normalization': {part: as_dict(output_normalization[part])
                                  for part in DECODER_PARTS},
         'model_config': dict(model_config),
         'receptive_field': int(receptive_field),
         'pooling_factor': int(pooling_factor),
+        'lookahead': int(receptive_field if lookahead is None else lookahead),
         'onnx_sha256': str(onnx_sha256),
         'training': dict(training or {}),
         'metrics': dict(metrics or {}),
@@ -173,9 +194,14 @@ def check_card(card, where):
     if card['fps'] != frames.FPS:
         raise GestureError(f'{where}: model runs at {card["fps"]} fps, gesture_node at '
                            f'{frames.FPS}')
-    if card['features'] != feature_config():
+    recorded = card['features']
+    deltas = recorded.get('deltas', 'centered') if isinstance(recorded, dict) else None
+    if deltas not in features.DELTAS:
+        raise GestureError(f'{where}: features.deltas must be one of '
+                           f'{", ".join(features.DELTAS)}, not {deltas!r}')
+    if {'deltas': deltas, **recorded} != feature_config(deltas):
         raise GestureError(f'{where}: model was trained on other audio features '
-                           f'({card["features"]}) than gesture_node computes ({feature_config()})')
+                           f'({recorded}) than gesture_node computes ({feature_config(deltas)})')
     try:
         features.FeatureNormalizer.from_dict(card['input_normalization'])
     except GestureError as e:
@@ -191,6 +217,11 @@ def check_card(card, where):
     for key in ('receptive_field', 'pooling_factor'):
         if not isinstance(card[key], int) or card[key] < (1 if key == 'pooling_factor' else 0):
             raise GestureError(f'{where}: {key} must be a non-negative integer')
+    lookahead = card.get('lookahead', card['receptive_field'])
+    if (not isinstance(lookahead, int) or isinstance(lookahead, bool)
+            or not 0 <= lookahead <= card['receptive_field']):
+        raise GestureError(f'{where}: lookahead must be an integer in 0..receptive_field '
+                           f'({card["receptive_field"]}), not {lookahead!r}')
     for key in ('model_config', 'training', 'metrics'):
         if not isinstance(card[key], dict):
             raise GestureError(f'{where}: {key} must be a JSON object')

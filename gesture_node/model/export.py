@@ -101,7 +101,9 @@ def export_onnx(generator, config, path, input_norm, output_norm, training_info=
         config.to_dict(),
         model_mod.receptive_field(config) if receptive_field is None else int(receptive_field),
         model_mod.POOLING_FACTOR if pooling_factor is None else int(pooling_factor),
-        input_norm, output_norm, training=training_info, metrics=metrics)
+        input_norm, output_norm, training=training_info, metrics=metrics,
+        lookahead=model_mod.lookahead_frames(config) if receptive_field is None else None,
+        deltas=getattr(config, 'deltas', 'centered'))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     card_mod.check_card(card, card_mod.card_path(path))
     tmp = f'{path}.tmp'

@@ -40,6 +40,7 @@ from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
 
 DEFAULT_MODEL = 'default.onnx'
+LIVE_MODEL = 'live.onnx'
 DEFAULT_CHUNK_FRAMES = 4096
 INPUT_NAME = 'mfcc'
 OUTPUT_NAMES = ('face', 'body', 'hands')
@@ -51,14 +52,57 @@ def _model_dirs():
     return [str(folder) for folder in share.shipped_dirs('models')]
 
 
-def default_model_path():
-    """Path of the bundled ``models/default.onnx``; GestureError if there is none."""
-    candidates = [os.path.join(d, DEFAULT_MODEL) for d in _model_dirs()]
+def default_model_path(name=DEFAULT_MODEL):
+    """Path of the bundled ``models/NAME`` (default.onnx); GestureError if there is none."""
+    candidates = [os.path.join(d, name) for d in _model_dirs()]
     for path in candidates:
         if os.path.isfile(path):
             return path
     raise GestureError(f'no model at {" or ".join(candidates)}; train one with `gesture train` '
                        f'or pass --model')
+
+
+def model_path_for(mode, path=''):
+    """
+    Return the model a gesture node in ``mode`` loads: ``path`` if given, else the bundled one.
+
+    Live (a microphone): ``models/live.onnx``, the model made for a short lookahead, where it is
+    installed, else ``models/default.onnx``; scheduled (audio known ahead): the default.
+    """
+    if path:
+        return os.fspath(path)
+    if mode == 'live':
+        try:
+            return default_model_path(LIVE_MODEL)
+        except GestureError:
+            pass
+    return default_model_path()
+
+
+DELTA_CHOICES = ('auto',) + features.DELTAS
+
+
+def resolve_deltas(deltas):
+    """
+    Resolve an MFCC source's ``deltas`` setting to 'centered' or 'backward'.
+
+    'auto' = those of the model a live gesture node loads by default (:func:`model_path_for`),
+    'centered' where there is no model.
+    """
+    if deltas not in DELTA_CHOICES:
+        raise GestureError(f'deltas must be one of {", ".join(DELTA_CHOICES)}, not {deltas!r}')
+    if deltas != 'auto':
+        return deltas
+    try:
+        return card_deltas_of(model_path_for('live'))
+    except GestureError:
+        return 'centered'
+
+
+def card_deltas_of(path):
+    """Return the MFCC delta variant the model at ``path`` reads (from its card)."""
+    card, _ = card_mod.load_model_files(path)
+    return card_mod.card_deltas(card)
 
 
 def _session(data, threads):
@@ -87,6 +131,9 @@ class GestureModel:
         self.path = where
         self.receptive_field = int(card['receptive_field'])
         self.pooling_factor = int(card['pooling_factor'])
+        self.lookahead = card_mod.card_lookahead(card)
+        self.deltas = card_mod.card_deltas(card)
+        self.live = card_mod.is_live(card)
         self.input_normalizer = features.FeatureNormalizer.from_dict(card['input_normalization'])
         self.input_dim = len(self.input_normalizer.mean)
         self.output_normalizers = {
@@ -114,6 +161,20 @@ class GestureModel:
     def name(self):
         """Return the card's model name."""
         return self.card['name']
+
+    def features(self, audio_16k):
+        """Compute the (T, 28) MFCC features of mono 16 kHz audio that this network reads."""
+        return features.mfcc(audio_16k, self.deltas)
+
+    def features_like(self, audio_16k, centered_rows):
+        """Return ``centered_rows`` (``audio_16k``'s) if this network reads them, else its own."""
+        if self.deltas == 'centered':
+            return centered_rows
+        return self.features(audio_16k)[:len(centered_rows)]
+
+    def streaming_features(self):
+        """Return a fresh :class:`gesture_node.audio.features.StreamingMFCC` for this network."""
+        return features.StreamingMFCC(self.deltas)
 
     def _check_chunk(self, chunk_frames):
         chunk = int(chunk_frames)

@@ -37,6 +37,17 @@ same. Output frame t depends only on input frames [t - R, t + R], R = ``receptiv
 for any window that starts on the pooling grid: that is what makes chunked and streamed inference
 equal the single offline run.
 
+Live models (``ModelConfig.lookahead`` >= 0, this project's addition for microphones): the
+same layers and weights, but every time convolution pads two frames before and none after
+(causal), except the first ``lookahead`` full-rate convolutions (encoder blocks 1, 2, then
+decoder block 7), which keep one frame after; the max pooling takes frames (2i - 1, 2i) instead
+of (2i, 2i + 1). Nearest upsampling then never reaches ahead either, so output frame t depends
+on input frames up to t + lookahead and on a longer past: ``dependency_span`` counts both, and
+the card records them (``receptive_field`` = the larger side, ``lookahead``). :func:`make_live`
+turns a symmetric generator into a live one as a starting point for fine-tuning: the causal
+kernels get the weights (0, w_-1, w_0 + w_+1), which keep the layer's timing when the input
+changes slowly.
+
 Discriminator: 6 x [Conv1d(k=3)-BN-ReLU] with MaxPool1d(2) after every second block, global
 average over time, Linear; input MFCC (28) + body (42) + hands (126) channels, no face.
 """
@@ -58,6 +69,8 @@ POOL_AFTER = (2, 4, 6)       # encoder blocks followed by max pooling (x1/2 in t
 UPSAMPLE_AFTER = (2, 4, 6)   # decoder blocks followed by nearest x2 upsampling
 SKIP_INTO = {3: 6, 5: 4, 7: 2}  # decoder block -> encoder block whose output it concatenates
 DECODERS = ('face', 'body', 'hands')
+SYMMETRIC = -1               # ModelConfig.lookahead of the paper's non-causal generator
+MAX_LIVE_LOOKAHEAD = 3       # full-rate convolutions that can keep a frame of future
 
 
 @dataclass
@@ -69,6 +82,7 @@ class ModelConfig:
     decoder_widths: tuple = (192, 192, 128, 128, 96, 96, 64)
     discriminator_widths: tuple = (64, 64, 128, 128, 256, 256)
     out_kernel: int = 1
+    lookahead: int = SYMMETRIC
     face_dim: int = frames.FACE_DIM
     body_dim: int = frames.BODY_DIM
     hands_dim: int = frames.HANDS_DIM
@@ -86,6 +100,23 @@ class ModelConfig:
                 raise GestureError(f'model config: {name} must be a positive integer')
         if self.out_kernel not in (1, 3):
             raise GestureError(f'model config: out_kernel must be 1 or 3, not {self.out_kernel}')
+        if (not isinstance(self.lookahead, int) or isinstance(self.lookahead, bool)
+                or not SYMMETRIC <= self.lookahead <= MAX_LIVE_LOOKAHEAD):
+            raise GestureError(f'model config: lookahead must be {SYMMETRIC} (the symmetric '
+                               f'paper model) or 0..{MAX_LIVE_LOOKAHEAD} frames, not '
+                               f'{self.lookahead!r}')
+        if self.live and self.out_kernel != 1:
+            raise GestureError('model config: a live model (lookahead >= 0) needs out_kernel 1')
+
+    @property
+    def live(self):
+        """Tell whether the future input is bounded (a model for microphones)."""
+        return self.lookahead != SYMMETRIC
+
+    @property
+    def deltas(self):
+        """Return the MFCC delta variant the network reads: backward for live models."""
+        return 'backward' if self.live else 'centered'
 
     @classmethod
     def paper(cls):
@@ -114,11 +145,46 @@ class ModelConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-def conv_block(in_channels, out_channels):
-    """Conv over time (k=3, pad=1) - BatchNorm - ReLU, on (B, C, 1, T)."""
-    return nn.Sequential(
-        nn.Conv2d(in_channels, out_channels, (1, 3), padding=(0, 1), bias=False),
-        nn.BatchNorm2d(out_channels), nn.ReLU())
+class TimeConv(nn.Conv2d):
+    """A (1, 3) convolution over time padded ``left`` frames before and ``right`` after."""
+
+    def __init__(self, in_channels, out_channels, pads=(1, 1)):
+        left, right = pads
+        if left + right != 2:
+            raise ValueError(f'a k=3 time convolution pads 2 frames in all, not {pads}')
+        super().__init__(in_channels, out_channels, (1, 3), padding=(0, 1) if left == 1 else 0,
+                         bias=False)
+        self.pads = (left, right)
+
+    def forward(self, x):
+        """Convolve (B, C, 1, T) to (B, out, 1, T)."""
+        if self.pads != (1, 1):
+            x = F.pad(x, self.pads)
+        return super().forward(x)
+
+
+def conv_block(in_channels, out_channels, pads=(1, 1)):
+    """Conv over time (k=3, padded ``pads``) - BatchNorm - ReLU, on (B, C, 1, T)."""
+    return nn.Sequential(TimeConv(in_channels, out_channels, pads),
+                         nn.BatchNorm2d(out_channels), nn.ReLU())
+
+
+def conv_pads(config):
+    """
+    (before, after) padding of every time convolution: {'encoder': [8], 'decoder': [7]}.
+
+    Symmetric: (1, 1) everywhere. Live: (2, 0), except that the first ``lookahead`` of the
+    full-rate convolutions (encoder 1, encoder 2, decoder 7) keep (1, 1).
+    """
+    if not config.live:
+        return {'encoder': [(1, 1)] * ENCODER_BLOCKS, 'decoder': [(1, 1)] * DECODER_BLOCKS}
+    encoder = [(2, 0)] * ENCODER_BLOCKS
+    decoder = [(2, 0)] * DECODER_BLOCKS
+    full_rate = [('encoder', 0), ('encoder', 1), ('decoder', DECODER_BLOCKS - 1)]
+    pads = {'encoder': encoder, 'decoder': decoder}
+    for part, i in full_rate[:config.lookahead]:
+        pads[part][i] = (1, 1)
+    return pads
 
 
 def pad_to_multiple(x, multiple=POOLING_FACTOR):
@@ -139,8 +205,11 @@ class Encoder(nn.Module):
     def __init__(self, config):
         super().__init__()
         widths = (config.in_dim,) + config.encoder_widths
-        self.blocks = nn.ModuleList(conv_block(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        pads = conv_pads(config)['encoder']
+        self.blocks = nn.ModuleList(conv_block(a, b, p)
+                                    for a, b, p in zip(widths[:-1], widths[1:], pads))
         self.pool = nn.MaxPool2d((1, 2))
+        self.live = config.live
 
     def forward(self, x):
         """Return [e1, ..., e8]; e_b at 1/2^(number of pools before b) of the frame rate."""
@@ -149,6 +218,8 @@ class Encoder(nn.Module):
             x = block(x)
             outputs.append(x)
             if i in POOL_AFTER:
+                if self.live:       # pool frames (2i - 1, 2i): one frame later, never ahead
+                    x = F.pad(x, (1, 0))[..., :-1]
                 x = self.pool(x)
         return outputs
 
@@ -160,10 +231,11 @@ class Decoder(nn.Module):
         super().__init__()
         blocks = []
         channels = config.encoder_widths[-1]
+        pads = conv_pads(config)['decoder']
         for i, width in enumerate(config.decoder_widths, start=1):
             if i in SKIP_INTO:
                 channels += config.encoder_widths[SKIP_INTO[i] - 1]
-            blocks.append(conv_block(channels, width))
+            blocks.append(conv_block(channels, width, pads[i - 1]))
             channels = width
         self.blocks = nn.ModuleList(blocks)
         k = config.out_kernel
@@ -223,39 +295,74 @@ class Discriminator(nn.Module):
         return torch.sigmoid(self(mfcc, body, hands))
 
 
-def _encoder_span(block, lo, hi):
+def _encoder_span(config, block, lo, hi):
     """Input frames that positions [lo, hi] of encoder output ``block`` depend on."""
-    lo, hi = lo - 1, hi + 1                       # the block's k=3 conv
+    before, after = conv_pads(config)['encoder'][block - 1]
+    lo, hi = lo - before, hi + after              # the block's k=3 conv
     if block == 1:
         return lo, hi
-    if block - 1 in POOL_AFTER:                   # max pool: i <- 2i, 2i + 1
-        lo, hi = 2 * lo, 2 * hi + 1
-    return _encoder_span(block - 1, lo, hi)
+    if block - 1 in POOL_AFTER:                   # max pool: i <- 2i, 2i + 1 (live: 2i - 1, 2i)
+        shift = 1 if config.live else 0
+        lo, hi = 2 * lo - shift, 2 * hi + 1 - shift
+    return _encoder_span(config, block - 1, lo, hi)
 
 
-def _decoder_span(block, lo, hi):
+def _decoder_span(config, block, lo, hi):
     """Input frames that positions [lo, hi] of decoder block ``block``'s output depend on."""
-    lo, hi = lo - 1, hi + 1                       # the block's k=3 conv
+    before, after = conv_pads(config)['decoder'][block - 1]
+    lo, hi = lo - before, hi + after              # the block's k=3 conv
     spans = []
     if block in SKIP_INTO:
-        spans.append(_encoder_span(SKIP_INTO[block], lo, hi))
+        spans.append(_encoder_span(config, SKIP_INTO[block], lo, hi))
     if block - 1 in UPSAMPLE_AFTER:               # nearest upsampling: i <- i // 2
         lo, hi = lo // 2, hi // 2
-    spans.append(_decoder_span(block - 1, lo, hi) if block > 1
-                 else _encoder_span(ENCODER_BLOCKS, lo, hi))
+    spans.append(_decoder_span(config, block - 1, lo, hi) if block > 1
+                 else _encoder_span(config, ENCODER_BLOCKS, lo, hi))
     return min(s[0] for s in spans), max(s[1] for s in spans)
 
 
 def dependency_span(config, t):
     """(first, last) input frame that output frame ``t`` can depend on (pooling-grid aligned)."""
     half = config.out_kernel // 2
-    return _decoder_span(DECODER_BLOCKS, t - half, t + half)
+    return _decoder_span(config, DECODER_BLOCKS, t - half, t + half)
+
+
+def context(config):
+    """(past, future): output frame t depends only on input frames [t - past, t + future]."""
+    spans = [(t, dependency_span(config, t)) for t in range(POOLING_FACTOR)]
+    return max(t - lo for t, (lo, _) in spans), max(hi - t for t, (_, hi) in spans)
 
 
 def receptive_field(config):
     """Half-width R: output frame t depends only on input frames [t - R, t + R]."""
-    spans = [(t, dependency_span(config, t)) for t in range(POOLING_FACTOR)]
-    return max(max(t - lo, hi - t) for t, (lo, hi) in spans)
+    return max(context(config))
+
+
+def lookahead_frames(config):
+    """Frames of future input an output frame depends on (= R for the symmetric model)."""
+    return context(config)[1]
+
+
+def make_live(generator, lookahead):
+    """
+    Return a live Generator (``lookahead`` frames) with the weights of the symmetric one.
+
+    Convolutions that stay (1, 1) copy their kernel; causal ones get (0, w_-1, w_0 + w_+1), so
+    each layer still weighs the present and the past as before and folds the frame it can no
+    longer see into the present one. A starting point for fine-tuning, not a finished model.
+    """
+    if generator.config.live:
+        raise GestureError('make_live: the generator is already a live model')
+    config = ModelConfig.from_dict({**generator.config.to_dict(), 'lookahead': int(lookahead)})
+    live = Generator(config)
+    live.load_state_dict(generator.state_dict())
+    with torch.no_grad():
+        for conv in live.modules():
+            if isinstance(conv, TimeConv) and conv.pads == (2, 0):
+                w = conv.weight.clone()
+                conv.weight.copy_(torch.stack(
+                    [torch.zeros_like(w[..., 0]), w[..., 0], w[..., 1] + w[..., 2]], dim=-1))
+    return live.train(generator.training)
 
 
 def _conv_flops(scale, in_channels, out_channels, kernel):

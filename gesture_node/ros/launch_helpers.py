@@ -46,6 +46,7 @@ import os
 
 from gesture_node import share
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros.registry import NODE_TYPES
 
 PACKAGE = 'gesture_node'
@@ -104,6 +105,15 @@ class Launch:
         except ValueError:
             raise GestureError(f'launch argument {name}:={text!r} is not '
                                f'{"an integer" if kind is int else "a number"}') from None
+
+    def mfcc_deltas(self, model):
+        """
+        Return the ``deltas`` of an MFCC source feeding the gesture ``model``.
+
+        ``model`` is a launch argument's text: '' (the bundled model) gives 'auto', a path what
+        its card records.
+        """
+        return runtime.card_deltas_of(model) if model else 'auto'
 
     def config(self, name):
         """Return the path of config/``name`` in the share folder."""

@@ -52,6 +52,7 @@ import yaml
 
 from gesture_node import share
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros.registry import NODE_TYPES
 from gesture_node.ros.registry import SOURCES
 
@@ -318,6 +319,9 @@ def apply_sets(graph, sets, declared):
     return done
 
 
+MFCC_SOURCES = ('microphone', 'audio_topic')   # live sources: their deltas follow the model
+
+
 def prepare(args):
     """Return (Graph, {node: parameters}) for ``args`` (config, source options, --set)."""
     graph = load_graph(args.config)
@@ -326,6 +330,11 @@ def prepare(args):
     explicit = apply_sets(graph, args.set or [], declared)
     if mode and 'gesture' in graph.nodes and ('gesture', 'mode') not in explicit:
         graph.override('gesture', 'mode', mode)
+    values = resolved_parameters(graph, declared)
+    model = values.get('gesture', {}).get('model', '')
+    for source in MFCC_SOURCES:
+        if model and source in graph.nodes and (source, 'deltas') not in explicit:
+            graph.override(source, 'deltas', runtime.card_deltas_of(model))
     return graph, resolved_parameters(graph, declared)
 
 

@@ -104,6 +104,15 @@ class Param:
         return self.check(value) if self.check is not None else None
 
 
+def one_of(name, choices):
+    """Return a Param check that the value is one of ``choices``."""
+    def check(value):
+        if value not in choices:
+            return f'{name} must be one of {", ".join(choices)}, got {value!r}'
+        return None
+    return check
+
+
 def declare(node, params, apply=None):
     """
     Declare ``params`` on ``node``; return dict name -> starting value.

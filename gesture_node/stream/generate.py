@@ -28,7 +28,7 @@ from gesture_node.stream import streamer
 def generate_from_audio(model, samples, streaming_mode=False, lookahead_frames=None,
                         smoothing_mode='centered'):
     """Gesture sequence for 16 kHz mono ``samples``; offline unless ``streaming_mode``."""
-    mfcc = features.mfcc(samples)
+    mfcc = model.features(samples)
     if not streaming_mode:
         return model.generate(mfcc)
     seq, _ = streamer.stream_features(model, mfcc, block_frames=1,

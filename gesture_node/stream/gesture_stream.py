@@ -19,11 +19,14 @@ Each block is (rows (k, 28), audio time of its first row); row j of a block has 
 ``first_row_time + j / 15`` and the gesture frame made from row j carries that stamp. Frames come
 from a :class:`gesture_node.stream.streamer.StreamingGenerator`:
 
-* ``mode='live'`` (a microphone): lookahead ``lookahead_ms`` (default 300 ms), causal smoothing,
-  rows fed one at a time, so the frames equal ``gesture generate --streaming --lookahead-ms N
-  --smoothing causal`` on the same audio however the rows were split into messages;
-* ``mode='scheduled'`` (audio known ahead: a file, TTS, a bag): lookahead = the receptive field
-  and centred smoothing, so the frames equal the offline ``gesture generate``.
+* ``mode='live'`` (a microphone): lookahead ``lookahead_ms`` (default -1: a live model's own,
+  the one its card records and the only one it accepts; 300 ms for an offline model), causal
+  smoothing, rows fed one at a time, so the frames equal ``gesture generate --streaming
+  --lookahead-ms N --smoothing causal`` on the same audio however the rows were split into
+  messages;
+* ``mode='scheduled'`` (audio known ahead: a file, TTS, a bag): lookahead = the model's exact
+  one (the receptive field of an offline model) and centred smoothing, so the frames equal the
+  offline ``gesture generate``.
 
 ``smoothing='auto'`` picks causal for live and centered for scheduled; the other modes of
 :data:`gesture_node.stream.streamer.SMOOTHING_MODES` can be chosen for either.
@@ -62,6 +65,7 @@ from gesture_node import skeleton
 from gesture_node import smoothing
 from gesture_node.audio import features
 from gesture_node.errors import GestureError
+from gesture_node.model import card as card_mod
 from gesture_node.stream import streamer
 
 MODES = ('live', 'scheduled')
@@ -69,6 +73,8 @@ SMOOTHING_CHOICES = ('auto',) + streamer.SMOOTHING_MODES
 GAP_TOLERANCE_S = 0.5 / frames.FPS      # stamps off by more than half a frame: new utterance
 LIVE_LATE_MARGIN_S = 0.2                # live frames later than algorithmic latency + this
 MAX_LOOKAHEAD_MS = 10000.0
+AUTO_LOOKAHEAD_MS = -1.0                # live: the live model's own, else DEFAULT_LIVE_...
+DEFAULT_LIVE_LOOKAHEAD_MS = 300.0       # live mode with a symmetric (offline) model
 RECENT_FRAMES = 450                     # latency statistics over the last 30 s of frames
 RECENT_HOPS = 300
 RATE_WINDOW_S = 2.0
@@ -119,16 +125,19 @@ def smoothstep(x):
 class GestureStream:
     """Feed stamped MFCC blocks with :meth:`push`; call :meth:`poll` regularly for timeouts."""
 
-    def __init__(self, model, mode='live', lookahead_ms=300.0, smoothing='auto',
+    def __init__(self, model, mode='live', lookahead_ms=None, smoothing='auto',
                  rest_ease_s=0.5, stream_timeout_s=0.3):
         """Check the settings; the first block starts the first utterance."""
         if mode not in MODES:
             raise GestureError(f'mode must be one of {", ".join(MODES)}, not {mode!r}')
         self.model = model
         self.mode = mode
-        self.mfcc_latency_s = features.StreamingMFCC.latency_samples / features.SAMPLE_RATE
+        self.mfcc_latency_s = (features.mfcc_latency_samples(getattr(model, 'deltas', 'centered'))
+                               / features.SAMPLE_RATE)
         self._rest = _rest_vectors()
-        self.configure(lookahead_ms, smoothing, rest_ease_s, stream_timeout_s)
+        self.lookahead_ms = AUTO_LOOKAHEAD_MS
+        self.configure(AUTO_LOOKAHEAD_MS if lookahead_ms is None else lookahead_ms, smoothing,
+                       rest_ease_s, stream_timeout_s)
         self._gen = None              # the StreamingGenerator of the current utterance
         self._row_stamps = deque()    # stamps of rows fed but not yet emitted as frames
         self._expected = None         # stamp the next block should start at
@@ -155,9 +164,12 @@ class GestureStream:
                   stream_timeout_s=None):
         """Change settings; lookahead and smoothing apply from the next utterance on."""
         if lookahead_ms is not None:
-            if not (math.isfinite(lookahead_ms) and 0.0 <= lookahead_ms <= MAX_LOOKAHEAD_MS):
-                raise GestureError(f'lookahead_ms must be in [0, {MAX_LOOKAHEAD_MS:g}], '
+            if not (math.isfinite(lookahead_ms) and (lookahead_ms == AUTO_LOOKAHEAD_MS or
+                                                     0.0 <= lookahead_ms <= MAX_LOOKAHEAD_MS)):
+                raise GestureError(f'lookahead_ms must be in [0, {MAX_LOOKAHEAD_MS:g}] or '
+                                   f"{AUTO_LOOKAHEAD_MS:g} (the model's own), "
                                    f'not {lookahead_ms!r}')
+            self._check_live_lookahead(float(lookahead_ms))
             self.lookahead_ms = float(lookahead_ms)
         if smoothing is not None:
             if smoothing not in SMOOTHING_CHOICES:
@@ -174,11 +186,33 @@ class GestureStream:
                                    f'not {stream_timeout_s!r}')
             self.stream_timeout_s = float(stream_timeout_s)
 
+    def _check_live_lookahead(self, lookahead_ms):
+        """Refuse any lookahead but its card's for a live model."""
+        if self.mode != 'live' or not getattr(self.model, 'live', False):
+            return
+        if lookahead_ms == AUTO_LOOKAHEAD_MS:
+            return
+        wanted = streamer.lookahead_frames_from_ms(lookahead_ms)
+        own = int(self.model.lookahead)
+        if wanted < own:
+            raise GestureError(streamer.minimum_lookahead_message(self.model, wanted))
+        if wanted != own:
+            raise GestureError(
+                f'{self.model.path}: the card says this live model streams with '
+                f'{streamer.frames_to_ms(own):.0f} ms of lookahead, but lookahead_ms is '
+                f"{lookahead_ms:g}: set lookahead_ms to {AUTO_LOOKAHEAD_MS:g} (the card's) or "
+                f'{streamer.frames_to_ms(own):.0f}, or use a model made for {lookahead_ms:g} ms')
+
     @property
     def lookahead_frames(self):
-        """Return the lookahead of new utterances in frames (scheduled: the receptive field)."""
+        """Return the lookahead of new utterances in frames (scheduled: the model's own)."""
+        own = int(getattr(self.model, 'lookahead', self.model.receptive_field))
         if self.mode == 'scheduled':
-            return int(self.model.receptive_field)
+            return own
+        if self.lookahead_ms == AUTO_LOOKAHEAD_MS:
+            if getattr(self.model, 'live', False):
+                return own
+            return streamer.lookahead_frames_from_ms(DEFAULT_LIVE_LOOKAHEAD_MS)
         return streamer.lookahead_frames_from_ms(self.lookahead_ms)
 
     @property
@@ -190,8 +224,9 @@ class GestureStream:
 
     @property
     def exact(self):
-        """Tell whether frames equal the offline network output (lookahead >= receptive field)."""
-        return self.lookahead_frames >= int(self.model.receptive_field)
+        """Tell whether frames equal the offline network output (lookahead >= the model's)."""
+        return self.lookahead_frames >= int(getattr(self.model, 'lookahead',
+                                                    self.model.receptive_field))
 
     @property
     def algorithmic_latency_s(self):
@@ -390,4 +425,5 @@ def scheduled_lookahead_s(card, sigma=smoothing.DEFAULT_SIGMA):
     adds to the live latency, :attr:`StreamingMFCC.latency_samples`). An audio source that
     publishes ahead (the audio_player's ``lead_s``) must lead by more than this.
     """
-    return (int(card['receptive_field']) + smoothing_delay('centered', sigma)) / float(card['fps'])
+    return ((card_mod.card_lookahead(card) + smoothing_delay('centered', sigma))
+            / float(card['fps']))

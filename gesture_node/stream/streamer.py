@@ -23,6 +23,8 @@ and emits every frame ``t`` with ``t + lookahead`` frames of audio available. Wh
 ``lookahead >= R`` every emitted frame sees exactly the inputs the offline run sees, so the raw
 output equals :meth:`GestureModel.generate`'s to float precision; a shorter lookahead trades that
 exactness for latency (the frames near the window's end see zero padding instead of future audio).
+A live model (its card's ``lookahead`` far below its past context R) is exact from its own
+lookahead on, and refuses a shorter one, naming its minimum.
 
 Smoothing (σ = 1.5 frames on body, head rotation and hands; never the face):
 
@@ -97,10 +99,13 @@ class StreamingGenerator:
         self.model = model
         self.receptive_field = int(model.receptive_field)
         self.pooling = int(model.pooling_factor)
-        self.lookahead = (self.receptive_field if lookahead_frames is None
+        self.model_lookahead = int(getattr(model, 'lookahead', self.receptive_field))
+        self.lookahead = (self.model_lookahead if lookahead_frames is None
                           else int(lookahead_frames))
         if self.lookahead < 0:
             raise GestureError(f'lookahead must be >= 0 frames, not {self.lookahead}')
+        if getattr(model, 'live', False) and self.lookahead < self.model_lookahead:
+            raise GestureError(minimum_lookahead_message(model, self.lookahead))
         self.smoothing_mode = smoothing_mode
         self.on_skeleton = on_skeleton
         self._buffer = np.zeros((0, model.input_dim), np.float32)  # normalised features
@@ -151,8 +156,8 @@ class StreamingGenerator:
 
     @property
     def exact(self):
-        """Tell whether streamed frames equal the offline output (lookahead >= receptive field)."""
-        return self.lookahead >= self.receptive_field
+        """Tell whether streamed frames equal the offline output (lookahead >= the model's)."""
+        return self.lookahead >= self.model_lookahead
 
     # -- internals ------------------------------------------------------------------------
 
@@ -208,6 +213,20 @@ class StreamingGenerator:
         if keep_from > self._buffer_start:
             self._buffer = self._buffer[keep_from - self._buffer_start:]
             self._buffer_start = keep_from
+
+
+def frames_to_ms(n_frames):
+    """Milliseconds of ``n_frames`` frames at 15 fps."""
+    return n_frames * 1000.0 / frames.FPS
+
+
+def minimum_lookahead_message(model, lookahead_frames):
+    """Explain why a live model cannot stream with less future than it was built to see."""
+    least = int(model.lookahead)
+    return (f'{model.path}: a live model that sees {least} frames '
+            f'({frames_to_ms(least):.0f} ms) of future audio cannot stream with a lookahead of '
+            f'{lookahead_frames} frames ({frames_to_ms(lookahead_frames):.0f} ms): its minimum '
+            f'is {frames_to_ms(least):.0f} ms')
 
 
 def lookahead_frames_from_ms(lookahead_ms):

@@ -38,6 +38,12 @@ def _clip_lengths(folders):
     return [(p, dataset_mod.clip_length(p)) for p in paths]
 
 
+def feature_name(cfg):
+    """Return the dataset features a config's network reads: backward deltas for live models."""
+    live = cfg['method'] != 'lstm' and cfg['model'].get('lookahead', -1) >= 0
+    return 'mfcc_live' if live else 'mfcc'
+
+
 def prepare_data(folders, cfg, val_data=None):
     """
     Split the clips of ``folders`` and window them: (train, val or None, info, split).
@@ -61,9 +67,10 @@ def prepare_data(folders, cfg, val_data=None):
     else:
         splits = dataset_mod.split_lengths(lengths, d['val'], d['test'], d['split_seed'],
                                            window)
-    train = dataset_mod.WindowDataset(splits['train'], window, d['stride'],
+    audio = feature_name(cfg)
+    train = dataset_mod.WindowDataset(splits['train'], window, d['stride'], features=audio,
                                       min_coverage=d['min_coverage'])
-    val = (dataset_mod.WindowDataset(splits['val'], window, d['val_stride'],
+    val = (dataset_mod.WindowDataset(splits['val'], window, d['val_stride'], features=audio,
                                      min_coverage=d['min_coverage']) if splits['val'] else None)
 
     def minutes(segments):

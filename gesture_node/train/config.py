@@ -26,7 +26,8 @@ from gesture_node.model import baselines
 from gesture_node.model import unet as model_mod
 
 
-MODEL_KEYS = ('encoder_widths', 'decoder_widths', 'discriminator_widths', 'out_kernel')
+MODEL_KEYS = ('encoder_widths', 'decoder_widths', 'discriminator_widths', 'out_kernel',
+              'lookahead')
 
 DEFAULTS = {
     'method': 'paper',
@@ -135,7 +136,7 @@ def load_config(path=None, **overrides):
 
 def model_config(cfg):
     """Return the ModelConfig (U-Net and discriminator widths) of a training config."""
-    m = cfg['model']
+    m = cfg['model']   # runs from before live models have no lookahead: symmetric
     return model_mod.ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
                                     for k, v in m.items()})
 

@@ -22,12 +22,14 @@ from gesture_node.errors import GestureError
 from gesture_node.model import baselines
 from gesture_node.model import card as card_mod
 from gesture_node.model import export
+from gesture_node.model import unet
 from gesture_node.train.batches import batch_indices
 from gesture_node.train.batches import PARTS
 from gesture_node.train.batches import stats_from_json
 from gesture_node.train.batches import to_tensors
 from gesture_node.train.checkpoints import load_checkpoint
 from gesture_node.train.config import merge_config
+from gesture_node.train.config import model_config
 from gesture_node.train.config import MODEL_KEYS
 
 
@@ -75,6 +77,17 @@ def unfold_batchnorm(generator, mfcc_batches):
     return generator
 
 
+def _as_lookahead(generator, lookahead, init_model):
+    """Make ``generator`` live with ``lookahead`` if the config asks; a live one must match."""
+    have = generator.config.lookahead
+    if lookahead == have:
+        return generator
+    if have == unet.SYMMETRIC:
+        return unet.make_live(generator, lookahead)
+    raise GestureError(f'--init-model {init_model}: a live model with lookahead {have} '
+                       f'cannot start a run with model.lookahead {lookahead}')
+
+
 def init_from(init_model, cfg, device, train_data, path_for_errors):
     """Load --init-model: (generator state dict, discriminator state or None, stats, cfg)."""
     if os.path.isdir(init_model):
@@ -87,9 +100,18 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
         if (old['method'] == 'lstm') != (cfg['method'] == 'lstm'):
             raise GestureError(f'--init-model {init_model}: a {old["method"]} run cannot start '
                                f'a {cfg["method"]} run (different networks)')
+        wanted = cfg['model'].get('lookahead', unet.SYMMETRIC)
         cfg = merge_config(cfg, {'model': old['model'], 'lstm': old['lstm']}, path_for_errors)
         same_disc = old['method'] == cfg['method']
-        return (state['generator'], state.get('discriminator') if same_disc else None,
+        gen_state = state['generator']
+        if cfg['method'] != 'lstm':
+            generator = baselines.build_models(cfg['method'], model_config(cfg), None)[0]
+            generator.load_state_dict(gen_state)
+            generator = _as_lookahead(generator, wanted, init_model)
+            gen_state = generator.state_dict()
+            cfg = merge_config(cfg, {'model': {'lookahead': generator.config.lookahead}},
+                               path_for_errors)
+        return (gen_state, state.get('discriminator') if same_disc else None,
                 stats_from_json(state['stats']), cfg)
     card, _ = card_mod.load_model_files(init_model)
     if card['model_config'].get('type') == baselines.LSTM_TYPE:
@@ -97,7 +119,8 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
                            f'supported; pass its RUN folder instead')
     if cfg['method'] == 'lstm':
         raise GestureError(f'--init-model {init_model}: a U-Net model cannot start an lstm run')
-    generator = export.load_generator_from_onnx(init_model)
+    generator = _as_lookahead(export.load_generator_from_onnx(init_model),
+                              cfg['model'].get('lookahead', unet.SYMMETRIC), init_model)
     out = card['output_normalization']
     stats = stats_from_json({'mfcc': card['input_normalization'],
                              **{p: out[p] for p in PARTS}})

@@ -45,7 +45,7 @@ from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, OK, WARN
 from gesture_node.ros.markers import skeleton_markers
-from gesture_node.ros.shell import declare, Param, run_node
+from gesture_node.ros.shell import declare, one_of, Param, run_node
 from gesture_node.stream import gesture_stream
 
 RELIABLE_DEPTH = 10
@@ -56,26 +56,20 @@ RECENT_S = 5.0           # rejected blocks / late frames this recent make the st
 DISPLAY_FRAMES = 15 * 120
 
 
-def _choice(name, choices):
-    def check(value):
-        if value not in choices:
-            return f'{name} must be one of {", ".join(choices)}, got {value!r}'
-        return None
-    return check
-
-
 PARAMS = (
-    Param('model', '', "generator .onnx (its .json card beside it); '' = the bundled "
-          'models/default.onnx', read_only=True),
+    Param('model', '', "generator .onnx (its .json card beside it); '' = the bundled one: "
+          'models/live.onnx in live mode, models/default.onnx in scheduled mode', read_only=True),
     Param('mode', 'live', "'live' (microphone: bounded latency, lookahead_ms) or 'scheduled' "
           '(audio known ahead: lookahead = the receptive field, frames equal offline)',
-          read_only=True, check=_choice('mode', gesture_stream.MODES)),
-    Param('lookahead_ms', 300.0, 'live mode: future audio a frame waits for (scheduled mode '
-          'uses the receptive field); applies from the next utterance',
-          floating=(0.0, gesture_stream.MAX_LOOKAHEAD_MS)),
+          read_only=True, check=one_of('mode', gesture_stream.MODES)),
+    Param('lookahead_ms', gesture_stream.AUTO_LOOKAHEAD_MS, 'live mode: future audio a frame '
+          "waits for; -1 = the model's own (a live model's card, 300 ms for an offline model); a "
+          "live model takes only its own. Scheduled mode uses the model's exact lookahead. "
+          'Applies from the next utterance',
+          floating=(gesture_stream.AUTO_LOOKAHEAD_MS, gesture_stream.MAX_LOOKAHEAD_MS)),
     Param('smoothing', 'auto', "'auto' (causal for live, centered for scheduled), 'centered' "
           "(the offline Gaussian, +5 frames delay), 'causal' or 'none'",
-          check=_choice('smoothing', gesture_stream.SMOOTHING_CHOICES)),
+          check=one_of('smoothing', gesture_stream.SMOOTHING_CHOICES)),
     Param('threads', 1, 'onnxruntime intra-op threads', read_only=True, integer=(1, 64)),
     Param('rest_ease_s', 0.5, 'ease to the rest pose over this long when an utterance ends',
           floating=(0.0, 10.0)),
@@ -87,15 +81,19 @@ PARAMS = (
 )
 
 
-def load_model(path, threads):
-    """Load the generator at ``path`` ('' = the bundled default); GestureError if missing."""
-    if not path:
-        try:
-            path = runtime.default_model_path()
-        except GestureError:
-            raise GestureError("no bundled models/default.onnx: set the 'model' parameter to "
-                               'a generator .onnx (gesture train / gesture export make one)'
-                               ) from None
+def load_model(path, threads, mode='scheduled'):
+    """
+    Load the generator at ``path``; GestureError if it is missing.
+
+    '' = the bundled one for ``mode`` (live: models/live.onnx where installed, else
+    models/default.onnx).
+    """
+    try:
+        path = runtime.model_path_for(mode, path)
+    except GestureError:
+        raise GestureError("no bundled models/default.onnx: set the 'model' parameter to "
+                           'a generator .onnx (gesture train / gesture export make one)'
+                           ) from None
     return runtime.GestureModel.load(path, threads=threads)
 
 
@@ -106,7 +104,7 @@ class GestureNode(Node):
         """Load the model (GestureError if it is missing or broken) and wire the topics."""
         super().__init__('gesture', **kwargs)
         values = declare(self, PARAMS, self._apply)
-        self.model = load_model(values['model'], values['threads'])
+        self.model = load_model(values['model'], values['threads'], values['mode'])
         self.stream = gesture_stream.GestureStream(
             self.model, values['mode'], values['lookahead_ms'], values['smoothing'],
             values['rest_ease_s'], values['stream_timeout_s'])

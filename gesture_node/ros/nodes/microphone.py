@@ -43,9 +43,10 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from gesture_node.audio.capture import LiveCapture
+from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
-from gesture_node.ros.shell import declare, Param, run_node
+from gesture_node.ros.shell import declare, one_of, Param, run_node
 
 REPORT_S = 0.25          # diagnostics values refreshed this often (published at 1 Hz)
 
@@ -69,6 +70,9 @@ PARAMS = (
           floating=(0.05, 3600.0), read_only=True),
     Param('stall_s', 1.0, 'no audio for this long = device lost (s)', floating=(0.1, 60.0),
           read_only=True),
+    Param('deltas', 'auto', "MFCC deltas: 'backward' for a live model, 'centered' for an "
+          "offline one; 'auto' = those of the model a live gesture node loads by default",
+          read_only=True, check=one_of('deltas', runtime.DELTA_CHOICES)),
     Param('frame_id', 'microphone', 'header.frame_id of audio/mfcc', read_only=True),
 )
 
@@ -87,7 +91,8 @@ class MicrophoneNode(Node):
             gain_db=values['gain_db'], agc=values['agc'],
             vad_threshold_db=values['vad_threshold_db'], latency_ms=values['latency_ms'],
             reconnect_s=values['reconnect_s'], reconnect_max_s=values['reconnect_max_s'],
-            stall_s=values['stall_s'], clock=self._now)
+            stall_s=values['stall_s'], clock=self._now,
+            deltas=runtime.resolve_deltas(values['deltas']))
         self.publisher = self.create_publisher(Image, 'audio/mfcc', qos_profile_sensor_data)
         group = MutuallyExclusiveCallbackGroup()
         self.diagnostics = DiagnosticsPublisher(self, 'capture', values['device'] or 'default',
