@@ -43,6 +43,7 @@ from gesture_node import share
 from gesture_node.bench import ros_graph
 from gesture_node.bench.measure import percentile
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros import environment
 from gesture_node.ros import probes
 
@@ -55,6 +56,8 @@ START_TIMEOUT_S = ros_graph.START_TIMEOUT_S
 
 TARGETS = {
     'node_cpu_percent_sum': ('<=', 25.0),
+    'node_lookahead_ms': ('<=', 200.0),         # the live model (#14): algorithmic latency ...
+    'node_latency_ms_p95': ('<=', 300.0),       # ... and end to end, two processes
     'node_dropped_frames': ('<=', 0),
     'node_latency_beyond_lookahead_ms_p95': ('<=', ros_graph.LIVE_MARGIN_MS),
 }
@@ -128,11 +131,12 @@ def run_node_bench(quick=True, model=None, speech=None, seconds=None, env_overri
     environment.configure_ros_environment(domain_id=domain_id, environ=env)
     env.update(env_overrides or {})
     with tempfile.TemporaryDirectory(prefix='gesture-node-bench-') as tmp:
-        model_path, model_text = ros_graph.bench_model(tmp, model)
+        model_path, model_text = ros_graph.bench_model(tmp, model, 'live')
         samples, _ = ros_graph.speech_clip(speech)
         _, long = ros_graph.write_speech(tmp, samples, START_TIMEOUT_S + WARMUP_S + seconds
                                          + 10.0)
-        commands = {'microphone': node_command('microphone', device='pulse'),
+        deltas = runtime.card_deltas_of(model_path)
+        commands = {'microphone': node_command('microphone', device='pulse', deltas=deltas),
                     'gesture_generator': node_command('gesture_generator', mode='live',
                                                       model=model_path)}
         probe = probes.Probe(domain_id)

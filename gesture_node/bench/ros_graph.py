@@ -67,6 +67,7 @@ from gesture_node.audio import features
 from gesture_node.bench.measure import percentile
 from gesture_node.bench.measure import speech_like_signal
 from gesture_node.errors import GestureError
+from gesture_node.model.card import card_deltas
 from gesture_node.model.card import load_model_files
 from gesture_node.ros import environment
 from gesture_node.ros import probes
@@ -268,13 +269,18 @@ def write_speech(folder, samples, seconds):
     return folder / 'clip.wav', folder / 'long.wav'
 
 
-def bench_model(folder, model=None):
-    """Return (model path, description): ``model``, the bundled default, else random weights."""
+def bench_model(folder, model=None, mode='scheduled'):
+    """
+    Return (model path, description) of the model to benchmark.
+
+    ``model``, else the bundled one a gesture node in ``mode`` loads (live: models/live.onnx),
+    else random weights.
+    """
     from gesture_node.model import runtime
     if model is not None:
         return str(model), str(model)
     try:
-        path = runtime.default_model_path()
+        path = runtime.model_path_for(mode)
         return path, path
     except GestureError:
         pass
@@ -361,14 +367,14 @@ def _frame_keys(prefix, arrivals, values):
             f'{prefix}_mfcc_gaps': _count(values, 'gaps')}
 
 
-def live_result(run, seconds):
-    """Measure the live graph; return its keys."""
+def live_result(run, seconds, deltas='centered'):
+    """Measure the live graph (its MFCC source computing ``deltas``); return its keys."""
     arrivals, diagnostics, cpu, start, end = run.measure(seconds)
     times, stamps = _window(arrivals, start, end)
     latency = (times - stamps) * 1e3
     _, gen = diagnostics.get('gesture: generator', ('', {}))
     _, mic = diagnostics.get('microphone: capture', ('', {}))
-    mfcc_ms = features.StreamingMFCC.latency_samples / features.SAMPLE_RATE * 1e3
+    mfcc_ms = features.mfcc_latency_samples(deltas) / features.SAMPLE_RATE * 1e3
     network_ms = _number(gen, 'lookahead_ms')
     algorithmic = _number(gen, 'algorithmic_latency_ms')
     smoothing = (algorithmic - network_ms - mfcc_ms
@@ -438,13 +444,14 @@ def run_graph_bench(quick=True, model=None, speech=None, seconds=None):
     result = {'graph_bench_quick': bool(quick), 'graph_bench_domain_id': domain_id}
     with tempfile.TemporaryDirectory(prefix='gesture-graph-bench-') as tmp:
         model_path, result['graph_bench_model'] = bench_model(tmp, model)
+        live_path, result['live_bench_model'] = bench_model(tmp, model, 'live')
         card, _ = load_model_files(model_path)
         result['scheduled_lookahead_ms'] = round(scheduled_lookahead_s(card) * 1e3, 1)
         samples, result['graph_bench_speech'] = speech_clip(speech)
         clip, long = write_speech(tmp, samples, START_TIMEOUT_S + WARMUP_S + seconds + 10.0)
         probe = probes.Probe(domain_id)
         try:
-            result.update(_live(probe, env, model_path, long, seconds, tmp))
+            result.update(_live(probe, env, live_path, long, seconds, tmp))
             run = GraphRun(probe, ['--audio', str(clip), '--set', f'gesture.model={model_path}'],
                            env, os.path.join(tmp, 'scheduled.log'))
             result.update(scheduled_result(run, seconds))
@@ -465,7 +472,7 @@ def _live(probe, env, model_path, speech_file, seconds, tmp):
             run = GraphRun(probe, ['--mic', '--set', f'gesture.model={model_path}',
                                    '--set', 'microphone.device=pulse'],
                            {**env, **pulse.env}, os.path.join(tmp, 'live.log'))
-            result = live_result(run, seconds)
+            result = live_result(run, seconds, card_deltas(load_model_files(model_path)[0]))
     except GestureError as e:
         result = dict.fromkeys(LIVE_KEYS)
         result['live_reason'] = str(e)

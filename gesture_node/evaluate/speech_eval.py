@@ -90,10 +90,14 @@ def speech_files(paths):
 class SpeechClip:
     """One speech file: 16 kHz samples (loudness-normalised), its MFCC and loudness."""
 
-    def __init__(self, path):
+    def __init__(self, path, audio=None):
+        """Load ``path``, or take ``audio`` (16 kHz samples; ``path`` then only names it)."""
         self.path = path
         self.name = os.path.splitext(os.path.basename(path))[0]
-        self.audio, _ = io.load_audio(path, features.SAMPLE_RATE)
+        if audio is None:
+            self.audio, _ = io.load_audio(path, features.SAMPLE_RATE)
+        else:
+            self.audio = np.asarray(audio, np.float32)
         self.mfcc = features.mfcc(self.audio)
         if len(self.mfcc) < 4:
             raise GestureError(f'{path}: {len(self.mfcc)} frames of speech is too short')
