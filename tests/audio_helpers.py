@@ -55,9 +55,9 @@ def speech_wav(folder):
     return path
 
 
-def best_alignment(rows, reference_audio, max_lag=None):
+def best_alignment(rows, reference_audio, max_lag=None, deltas='centered'):
     """
-    Align MFCC ``rows`` with the offline MFCC of ``reference_audio`` (16 kHz).
+    Align MFCC ``rows`` with the offline MFCC (``deltas``) of ``reference_audio`` (16 kHz).
 
     Tries every row lag and sub-frame sample shifts (16 per frame) of the reference; returns
     (mean Pearson r over the 28 columns, row lag, sample shift, per-column r).
@@ -65,7 +65,8 @@ def best_alignment(rows, reference_audio, max_lag=None):
     best = (-2.0, 0, 0, None)
     hop = 16000 // 15
     for shift in range(0, hop, hop // 16):
-        ref = features.mfcc(np.concatenate([np.zeros(shift, np.float32), reference_audio]))
+        ref = features.mfcc(np.concatenate([np.zeros(shift, np.float32), reference_audio]),
+                            deltas)
         lags = range(0, len(rows) - len(ref) + 1) if max_lag is None else range(max_lag + 1)
         for lag in lags:
             seg = rows[lag:lag + len(ref)]

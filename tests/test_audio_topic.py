@@ -39,6 +39,7 @@ from gesture_node.audio import features
 from gesture_node.audio import topic as audio_topic
 from gesture_node.audio.io import resample
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros import messages
 from robot_node_helpers import Collector, DEEP_SENSOR_QOS, DiagnosticsCollector, values
 from robot_node_helpers import wait_until
@@ -251,7 +252,9 @@ def test_run_mp3(audio_msgs, domain, tmp_path):
         node.stop_cleanly()
     rows = np.concatenate([r for r, _ in blocks])
     x, rate = soundfile.read(str(speech), dtype='float32')
-    r, _, _, _ = best_alignment(rows, resample(x, rate, 16000), max_lag=3)
+    # the node's default deltas ('auto'): those of the bundled live model
+    r, _, _, _ = best_alignment(rows, resample(x, rate, 16000), max_lag=3,
+                                deltas=runtime.resolve_deltas('auto'))
     print(f'audio_topic mp3: {len(rows)} rows (PCM {pcm_rows}), r = {r:.3f}')
     assert abs(len(rows) - pcm_rows) <= 3 and r > 0.9
 

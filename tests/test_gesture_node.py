@@ -233,6 +233,24 @@ def test_live_frames_equal_generate_streaming(harness, tiny_model, speech):  # n
     assert h.statuses()[-1].hardware_id
 
 
+def test_live_model_frames_equal_its_offline_output(harness, tmp_path, speech):  # noqa: F811
+    """A live model streams exactly (its card's lookahead), so the node equals offline."""
+    from model_fixtures import make_model, tiny_config
+    _, samples, _ = speech
+    path = make_model(tmp_path, 'live', tiny_config(lookahead=2), seed=4)
+    model = runtime.GestureModel.load(path)
+    mfcc = model.features(samples)
+    offline = model.generate(mfcc, sigma=1e-6)
+    h = harness(model=path, mode='live', smoothing='none')
+    h.publish(mfcc, block=3)
+    h.wait_for(lambda: len(h.face) >= len(mfcc), 'all frames')
+    _, seq = h.received()
+    assert_close(seq.frames_between(0, len(mfcc)), offline)
+    h.wait_for(lambda: h.statuses() and h.statuses()[-1].values, 'diagnostics')
+    values = {kv.key: kv.value for kv in h.statuses()[-1].values}
+    assert values['lookahead_ms'] == '133.3'
+
+
 def test_silent_topic_is_reported_and_the_node_keeps_running(harness, tiny_model,  # noqa: F811
                                                              speech):
     _, _, mfcc = speech

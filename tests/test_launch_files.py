@@ -310,6 +310,19 @@ def test_params_are_layered_node_file_graph_config_arguments(path, monkeypatch):
         assert values['use_sim_time'] is expected
 
 
+@pytest.mark.parametrize('launch_file, source', [('sim_mic', 'microphone'),
+                                                ('sim_audio_topic', 'audio_topic')])
+def test_live_launch_files_feed_the_model_its_own_features(launch_file, source, monkeypatch):
+    path = REPO / 'launch' / f'{launch_file}.launch.py'
+    nodes = {n['name']: n for n in run_launch_file(path, monkeypatch).nodes}
+    assert params_files_and_values(nodes[source])[1]['deltas'] == 'auto'
+    gesture = params_files_and_values(nodes['gesture'])[1]
+    assert gesture['model'] == '' and gesture['lookahead_ms'] == -1.0
+    default = str(REPO / 'models' / 'default.onnx')
+    nodes = {n['name']: n for n in run_launch_file(path, monkeypatch, model=default).nodes}
+    assert params_files_and_values(nodes[source])[1]['deltas'] == 'centered'
+
+
 @pytest.mark.parametrize('robot', ['social_robot', 'small_servo_robot'])
 def test_robot_display_follows_the_robot_argument(robot, monkeypatch):
     from gesture_node.robot.urdf_model import RobotModel

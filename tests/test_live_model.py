@@ -220,3 +220,30 @@ def test_live_mode_picks_the_bundled_live_model():
     assert runtime.resolve_deltas('centered') == 'centered'
     with pytest.raises(GestureError, match='deltas must be one of auto, centered, backward'):
         runtime.resolve_deltas('both')
+
+
+# -- the lookahead curve ----------------------------------------------------------------------
+
+def test_lookahead_curve_rows(tiny_model, live_model_path, tmp_path):
+    from gesture_node.audio import io
+    from gesture_node.bench import lookahead_curve
+    wav = tmp_path / 'speech.wav'
+    io.write_wav(wav, speech_like(4.0, seed=5).astype(np.float32), features.SAMPLE_RATE)
+    curve = lookahead_curve.run_curve([tiny_model, live_model_path], [wav])
+    rows = {(r['model'], r['lookahead_ms']): r for r in curve['rows']}
+    assert len(curve['rows']) == 2 * (len(lookahead_curve.LOOKAHEADS) + 1)
+    assert curve['speech_seconds'] == 4.0
+    assert 'below the minimum of this live model (133 ms)' in rows[('live', 0.0)]['note']
+    assert 'note' in rows[('live', 66.7)]
+    for ms in (133.3, 200.0, 333.3, 666.7):
+        live = rows[('live', ms)]
+        assert live['exact'] and live['wrist_cm'] < 1e-3
+    assert rows[('live', 133.3)]['algorithmic_ms'] == pytest.approx(133.33 + 64.0, abs=0.1)
+    offline = rows[('tiny', 0.0)]
+    assert not offline['exact'] and offline['wrist_cm'] > 0
+    assert offline['algorithmic_ms'] == pytest.approx(3158 / 16.0, abs=0.1)
+    for r in curve['rows']:
+        if 'note' not in r and r['lookahead_ms'] != 'exact':
+            assert r['latency_ms_p95'] >= r['latency_ms_p50'] >= r['algorithmic_ms']
+    table = lookahead_curve.format_table(curve)
+    assert table.count('\n') == len(curve['rows']) + 1 and '| live | exact |' in table

@@ -43,6 +43,7 @@ import yaml
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros import run
 from gesture_node.ros.nodes import microphone
@@ -123,7 +124,9 @@ def test_published_mfcc_matches_the_played_speech(ros_context, pulse, speech, mo
     steps = np.diff(stamps[late])
     assert np.all(np.abs(steps - 1 / 15) < 0.002), steps
     reference = load_audio(speech)[0]
-    r, lag, shift, per_column = best_alignment(rows, reference)
+    # deltas 'auto' (the default): those of the bundled live model, backward
+    assert node.capture.mfcc.deltas == runtime.resolve_deltas('auto') == 'backward'
+    r, lag, shift, per_column = best_alignment(rows, reference, deltas='backward')
     assert r > 0.9, np.round(per_column, 2)
     # stamps are on the ROS clock: the speech starts shortly after paplay was started
     offset = stamps[lag] + shift / 16000.0 - played_at
@@ -198,6 +201,15 @@ def test_parameters_are_validated(ros_context):
         assert not fixed.successful
         assert node.set_parameters([Parameter('agc', value=True)])[0].successful
         assert node.capture.agc is not None
+    finally:
+        node.destroy_node()
+    with pytest.raises(GestureError, match='deltas must be one of auto, centered, backward'):
+        MicrophoneNode(context=ros_context, parameter_overrides=overrides(deltas='forward'))
+    node = MicrophoneNode(context=ros_context, parameter_overrides=overrides(
+        device='no-such-microphone-xyz', deltas='centered'))
+    try:
+        assert node.capture.mfcc.deltas == 'centered'
+        assert node.capture.mfcc.latency_samples == 3158
     finally:
         node.destroy_node()
 

@@ -104,6 +104,21 @@ def test_source_options_choose_the_source_node():
     assert params['audio_player']['say'].startswith('Hello')
 
 
+def test_live_sources_compute_the_deltas_of_the_gesture_model(tmp_path):
+    from model_fixtures import make_model, tiny_config
+    _, params = run.prepare(parse('sim', '--mic'))
+    assert params['microphone']['deltas'] == 'auto'          # the bundled live model's
+    assert params['gesture']['model'] == '' and params['gesture']['lookahead_ms'] == -1.0
+    _, params = run.prepare(parse('sim', '--mic', '--set', 'gesture.model=models/default.onnx'))
+    assert params['microphone']['deltas'] == 'centered'
+    live = make_model(tmp_path, 'live', tiny_config(lookahead=2))
+    _, params = run.prepare(parse('sim', '--mic', '--set', f'gesture.model={live}'))
+    assert params['microphone']['deltas'] == 'backward'
+    _, params = run.prepare(parse('sim', '--mic', '--set', f'gesture.model={live}', '--set',
+                                  'microphone.deltas=centered'))   # --set has the last word
+    assert params['microphone']['deltas'] == 'centered'
+
+
 def test_set_values_are_typed_by_yaml_then_by_the_parameter():
     _, params = run.prepare(parse(
         'sim', '--set', 'gesture.lookahead_ms=200', '--set', 'gesture.threads=2',

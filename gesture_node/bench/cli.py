@@ -19,10 +19,15 @@ The ROS 2 graph benchmarks start processes of their own and run first, on a quie
 before this process pins itself to one core (which they would inherit) and imports torch:
 ros_graph (live and scheduled graphs in one ``gesture run`` process each), node_processes
 (microphone and gesture_generator each in its own process, CPU per node), robot_graph and
-robot_safety. The inference path runs last, pinned to one core with one thread per library.
+robot_safety. The inference path runs last, pinned to one core with one thread per library,
+then the lookahead curve (bench/lookahead_curve.py: latency against fidelity for the bundled
+default and live models). ``--curve`` runs the curve alone, on ``--speech`` files.
 """
 
+import sys
+
 from gesture_node.bench import inference
+from gesture_node.bench import lookahead_curve
 from gesture_node.bench import node_processes
 from gesture_node.bench import robot_graph
 from gesture_node.bench import robot_safety
@@ -59,7 +64,16 @@ def verdicts(result):
     return out
 
 
-def run(model_path=None, seconds=60.0, full=False):
+def curve_keys(speech=None):
+    """Return ``lookahead_curve`` (or ``lookahead_curve_reason`` when it cannot run)."""
+    try:
+        return {'lookahead_curve': lookahead_curve.run_curve(speech=speech),
+                'lookahead_curve_reason': None}
+    except GestureError as e:
+        return {'lookahead_curve': None, 'lookahead_curve_reason': str(e)}
+
+
+def run(model_path=None, seconds=60.0, full=False, speech=None):
     """Run every benchmark; return the result dict (``full``: the 10-minute robot fuzz)."""
     # All four start processes of their own: before pinning (which they would inherit) and
     # before torch is imported; the ROS graphs first, on a quiet machine.
@@ -69,6 +83,7 @@ def run(model_path=None, seconds=60.0, full=False):
     others.update(robot_safety.run_robot_bench(quick=not full))
     result = inference.run_inference_bench(model_path, seconds)
     result.update(others)
+    result.update(curve_keys(speech))
     result['targets'] = {k: f'{op} {bound:g}' for k, (op, bound) in all_targets().items()}
     result['meets_target'] = verdicts(result)
     result['bench_peak_rss_mb_with_torch'] = peak_rss_kb() / 1024.0
@@ -87,11 +102,24 @@ def add_arguments(parser):
                              'streaming (one process) and of the live nodes in their own '
                              'processes, 2 minutes per robot graph (default: about 3 minutes '
                              'in all)')
+    parser.add_argument('--curve', action='store_true',
+                        help='only the lookahead curve of the bundled default and live models '
+                             '(or --model): latency, wrist error, beat and jaw figures per '
+                             'lookahead, printed as a Markdown table')
+    parser.add_argument('--speech', nargs='+', metavar='FILE|DIR',
+                        help='speech files or folders for the lookahead curve (default: a '
+                             'sentence of espeak-ng speech); use speech no model trained on')
 
 
 def main(args):
     """Run ``gesture bench`` with parsed ``args``."""
     if args.seconds <= 0:
         raise GestureError('--seconds must be > 0')
-    result = run(args.model, args.seconds, args.full)
+    if args.curve:
+        curve = lookahead_curve.run_curve([args.model] if args.model else None, args.speech,
+                                          log=lambda text: print(text, file=sys.stderr))
+        print(lookahead_curve.format_table(curve), file=sys.stderr)
+        emit_json(curve, args.json)
+        return
+    result = run(args.model, args.seconds, args.full, args.speech)
     emit_json(result, args.json)
