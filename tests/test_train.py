@@ -351,6 +351,45 @@ def test_fine_tuning_from_an_exported_model_and_from_a_run(toy_data, tmp_path):
                       config=tiny_config(tmp_path, method='lstm'), progress=False)
 
 
+def test_live_model_distilled_from_an_offline_model(toy_data, tmp_path):
+    """model.lookahead + data.teacher_model: the live recipe (config/train/live.yaml), tiny."""
+    base = str(tmp_path / 'base')
+    trainer.train(toy_data, base, config=tiny_config(tmp_path, method='paper'), progress=False)
+    teacher_path = str(tmp_path / 'teacher.onnx')
+    cli.export_run(base, teacher_path)
+    teacher = runtime.GestureModel.load(teacher_path)
+    # the teacher's offline output on a clip's audio replaces the clip's motion
+    cfg = train_config.load_config(tiny_config(tmp_path, data={'teacher_model': teacher_path}))
+    train_data, _, info, _ = batches.prepare_data([toy_data], cfg)
+    assert info['teacher_model'] == teacher_path
+    first = train_data.clips[0]
+    clip = clips.load_clip(first.path)
+    speech = clip.audio     # the toy clips are 16 kHz already
+    want = teacher.generate(teacher.features(speech)).decoder_vectors()
+    for name, array in zip(('face', 'body', 'hands'), want):
+        np.testing.assert_allclose(first.arrays[name], array[:first.length], atol=1e-6)
+    assert all(np.all(c == 1.0) for c in first.confidence.values())
+
+    live_cfg = tiny_config(tmp_path, method='paper', model={'lookahead': 2},
+                           data={'teacher_model': teacher_path})
+    run = str(tmp_path / 'live')
+    result = trainer.train(toy_data, run, config=live_cfg, init_model=teacher_path,
+                           progress=False)
+    assert result['iteration'] == 3
+    card = cli.export_run(run, str(tmp_path / 'live.onnx'))
+    assert card['lookahead'] == 2 and card['features']['deltas'] == 'backward'
+    assert card['model_config']['lookahead'] == 2
+    assert card['training']['teacher_model'] == teacher_path
+    assert card['training']['data_config']['teacher_model'] == teacher_path
+    live = runtime.GestureModel.load(str(tmp_path / 'live.onnx'))
+    assert live.live and live.generate(live.features(speech)).body.shape[0] == len(want[0])
+    resumed = trainer.train(toy_data, run, resume=True, iterations=4, progress=False)
+    assert resumed['iteration'] == 4
+    with pytest.raises(GestureError, match="data.teacher_model 'no-such.onnx': no such model"):
+        batches.prepare_data([toy_data], train_config.load_config(
+            tiny_config(tmp_path, data={'teacher_model': 'no-such.onnx'})))
+
+
 # -- bad input --------------------------------------------------------------------------------
 
 def test_empty_folder_short_clips_and_nan_targets_are_clear_errors(tmp_path):

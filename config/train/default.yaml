@@ -27,6 +27,9 @@ data:
   test: 0.1
   split_seed: 0
   min_coverage: 0.5         # drop windows where no part's mean confidence reaches this
+  teacher_model: ''         # distillation: a model (file, or a bundled name such as
+                            # default.onnx) whose offline output on each clip's audio replaces
+                            # the clip's motion as the target ('' = the clips' own motion)
 
 loss:
   # physical: errors in the data's units (metres, radians, blendshape weights), where the

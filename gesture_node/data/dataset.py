@@ -217,10 +217,12 @@ def _expand_masks(confidence, start, stop):
 class _ClipArrays:
     """One loaded clip: aligned features, targets and confidences (float32, T frames)."""
 
-    def __init__(self, path, feature_fn):
+    def __init__(self, path, feature_fn, targets_fn=None):
         clip = clips.load_clip(path)
         speech = io.resample(clip.audio, clip.sample_rate, features.SAMPLE_RATE)
         feats = np.asarray(feature_fn(speech), np.float32)
+        if targets_fn is not None:      # distillation: a teacher's motion, complete everywhere
+            clip = clips.Clip(targets_fn(speech), speech, features.SAMPLE_RATE, meta=clip.meta)
         t_motion, t_audio = len(clip.sequence), feats.shape[0]
         if abs(t_motion - t_audio) > MAX_MISMATCH:
             raise GestureError(
@@ -242,13 +244,15 @@ class WindowDataset:
 
     ``source``: a dataset folder, or a list of clip paths and/or :class:`Segment` s (e.g. one
     split of :func:`split_clips`). ``features``: the audio features, 'mfcc' (28 per frame) or
-    'mfcc_live' (the same with backward deltas, for live models).
+    'mfcc_live' (the same with backward deltas, for live models). ``targets_fn``: 16 kHz speech
+    -> GestureSequence, replacing each clip's motion (distillation from a teacher model; its
+    targets have full confidence).
     Windows where no part's mask averages ``min_coverage`` are dropped. Clips (segments) shorter
     than a window are skipped with a warning; GestureError if no window is left.
     """
 
     def __init__(self, source, window=WINDOW, stride=1, features='mfcc',
-                 min_coverage=MIN_COVERAGE):
+                 min_coverage=MIN_COVERAGE, targets_fn=None):
         if isinstance(source, (str, os.PathLike)):
             source = clips.clip_paths(source)
         segments = [s if isinstance(s, Segment) else Segment(str(s)) for s in source]
@@ -267,7 +271,7 @@ class WindowDataset:
         for seg in segments:
             if seg.path not in loaded:
                 loaded[seg.path] = len(self.clips)
-                self.clips.append(_ClipArrays(seg.path, FEATURES[features]))
+                self.clips.append(_ClipArrays(seg.path, FEATURES[features], targets_fn))
             c = loaded[seg.path]
             length = self.clips[c].length
             start, stop = seg.start, length if seg.stop is None else min(length, seg.stop)

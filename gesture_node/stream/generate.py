@@ -43,11 +43,13 @@ def add_arguments(parser):
     parser.add_argument('-o', '--output', required=True,
                         help='output .npz (the sequence format of docs/design.md)')
     parser.add_argument('--model', help='model .onnx (its .json card beside it); default: the '
-                                        'bundled models/default.onnx')
+                                        'bundled models/default.onnx (models/live.onnx is the '
+                                        'one made for microphones)')
     parser.add_argument('--streaming', action='store_true',
                         help='run the streaming generator (as the ROS node does), not offline')
     parser.add_argument('--lookahead-ms', type=float, default=None,
-                        help='streaming lookahead; default: the receptive field (exact match)')
+                        help="streaming lookahead; default: the model's exact one (the receptive "
+                             "field of an offline model, the card's 133 ms of models/live.onnx)")
     parser.add_argument('--smoothing', choices=('centered', 'causal', 'none'), default=None,
                         help='streaming smoothing (default centered = the offline Gaussian)')
     parser.add_argument('--threads', type=int, default=1, help='onnxruntime threads (default 1)')

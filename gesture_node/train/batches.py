@@ -27,6 +27,7 @@ from gesture_node.data import clips
 from gesture_node.data import dataset as dataset_mod
 from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
+from gesture_node.model import runtime
 
 PARTS = dataset_mod.PARTS                      # ('face', 'body', 'hands')
 
@@ -42,6 +43,32 @@ def feature_name(cfg):
     """Return the dataset features a config's network reads: backward deltas for live models."""
     live = cfg['method'] != 'lstm' and cfg['model'].get('lookahead', -1) >= 0
     return 'mfcc_live' if live else 'mfcc'
+
+
+def teacher_model_path(name):
+    """
+    Resolve ``data.teacher_model``: '' (none), a model file, or a bundled model's name.
+
+    Return the absolute path or ''; GestureError when there is no such model.
+    """
+    if not name:
+        return ''
+    if os.path.isfile(name):
+        return os.path.abspath(name)
+    try:
+        return runtime.default_model_path(os.path.basename(name))
+    except GestureError:
+        raise GestureError(f'data.teacher_model {name!r}: no such model file, and no bundled '
+                           f'model of that name') from None
+
+
+def teacher_targets(name):
+    """Return speech -> the teacher's offline GestureSequence, or None without a teacher."""
+    path = teacher_model_path(name)
+    if not path:
+        return None
+    teacher = runtime.GestureModel.load(path)
+    return lambda speech: teacher.generate(teacher.features(speech))
 
 
 def prepare_data(folders, cfg, val_data=None):
@@ -68,10 +95,12 @@ def prepare_data(folders, cfg, val_data=None):
         splits = dataset_mod.split_lengths(lengths, d['val'], d['test'], d['split_seed'],
                                            window)
     audio = feature_name(cfg)
+    teacher = teacher_targets(d.get('teacher_model', ''))
     train = dataset_mod.WindowDataset(splits['train'], window, d['stride'], features=audio,
-                                      min_coverage=d['min_coverage'])
+                                      min_coverage=d['min_coverage'], targets_fn=teacher)
     val = (dataset_mod.WindowDataset(splits['val'], window, d['val_stride'], features=audio,
-                                     min_coverage=d['min_coverage']) if splits['val'] else None)
+                                     min_coverage=d['min_coverage'], targets_fn=teacher)
+           if splits['val'] else None)
 
     def minutes(segments):
         return sum(s.stop - s.start for s in segments) / frames.FPS / 60.0
@@ -99,6 +128,7 @@ def prepare_data(folders, cfg, val_data=None):
         'subjects': sorted({str(m.get('subject', 'unknown')) for m in metas}),
         'licences': sorted({str(m.get('licence', 'unknown')) for m in metas}),
         'descriptions': descriptions,
+        'teacher_model': teacher_model_path(d.get('teacher_model', '')) or None,
     }
     split_json = {k: [[s.path, s.start, s.stop] for s in v] for k, v in splits.items()}
     return train, val, info, split_json

@@ -34,7 +34,8 @@ DEFAULTS = {
     'model': {k: v for k, v in model_mod.ModelConfig().to_dict().items() if k in MODEL_KEYS},
     'lstm': {'hidden': 200, 'layers': 1, 'delay': 6},
     'data': {'window': dataset_mod.WINDOW, 'stride': 8, 'val_stride': 32, 'val': 0.1,
-             'test': 0.1, 'split_seed': 0, 'min_coverage': dataset_mod.MIN_COVERAGE},
+             'test': 0.1, 'split_seed': 0, 'min_coverage': dataset_mod.MIN_COVERAGE,
+             'teacher_model': ''},
     'loss': {'units': 'physical', 'face': 0.37, 'body': 600.0, 'hands': 840.0,
              'adversarial': 5.0},
     'optimizer': {'lr': 5e-4, 'betas': [0.5, 0.999], 'batch_size': 25},
@@ -100,6 +101,8 @@ def check_config(cfg, where='config'):
     if not (isinstance(betas, list) and len(betas) == 2 and all(
             isinstance(b, (int, float)) and 0 <= b < 1 for b in betas)):
         raise GestureError(f'{where}: optimizer.betas must be two numbers in [0, 1)')
+    if not isinstance(cfg['data'].get('teacher_model', ''), str):
+        raise GestureError(f"{where}: data.teacher_model must be a model path or name, or ''")
     if cfg['loss']['units'] not in ('physical', 'normalised'):
         raise GestureError(f'{where}: loss.units must be physical or normalised')
     if cfg['data']['window'] < 16:
