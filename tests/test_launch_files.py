@@ -310,8 +310,8 @@ def test_params_are_layered_node_file_graph_config_arguments(path, monkeypatch):
         assert values['use_sim_time'] is expected
 
 
-@pytest.mark.parametrize('launch_file, source', [('sim_mic', 'microphone'),
-                                                ('sim_audio_topic', 'audio_topic')])
+@pytest.mark.parametrize('launch_file, source', [
+    ('sim_mic', 'microphone'), ('sim_audio_topic', 'audio_topic')])
 def test_live_launch_files_feed_the_model_its_own_features(launch_file, source, monkeypatch):
     path = REPO / 'launch' / f'{launch_file}.launch.py'
     nodes = {n['name']: n for n in run_launch_file(path, monkeypatch).nodes}

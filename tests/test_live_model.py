@@ -12,11 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The live model (#14): bounded lookahead by construction, backward deltas, its card and limits."""
+"""The live model: bounded lookahead by construction, backward deltas, its card and limits."""
 
 import json
 
-from model_fixtures import make_model, tiny_config, tiny_model  # noqa: F401
 import numpy as np
 import pytest
 
@@ -26,9 +25,10 @@ from gesture_node.model import card as card_mod
 from gesture_node.model import runtime
 from gesture_node.stream import gesture_stream
 from gesture_node.stream import streamer
+from model_fixtures import make_model, tiny_config, tiny_model  # noqa: F401
 
 torch = pytest.importorskip('torch', reason='torch (the training extra) builds the models')
-from gesture_node.model import unet  # noqa: E402  (needs torch)
+from gesture_node.model import unet  # noqa: E402,I100  (needs torch)
 
 T0 = 1000.0
 
@@ -142,7 +142,7 @@ def test_live_card_records_its_lookahead_and_deltas(live_model_path, live_model)
     assert runtime.card_deltas_of(live_model_path) == 'backward'
 
 
-def test_a_card_from_before_live_models_reads_as_centred_and_symmetric(tiny_model):
+def test_a_card_from_before_live_models_reads_as_centred_and_symmetric(tiny_model):  # noqa: F811
     card, _ = card_mod.load_model_files(tiny_model)
     card = dict(card)
     card.pop('lookahead')
@@ -204,7 +204,7 @@ def test_live_graph_setting_must_match_the_card(live_model):
     assert scheduled.lookahead_frames == 2 and scheduled.exact
 
 
-def test_offline_model_in_live_mode_keeps_300_ms_by_default(tiny_model):
+def test_offline_model_in_live_mode_keeps_300_ms_by_default(tiny_model):  # noqa: F811
     model = runtime.GestureModel.load(tiny_model)
     stream = gesture_stream.GestureStream(model, 'live')
     assert stream.lookahead_frames == 5 and not stream.exact
@@ -224,7 +224,7 @@ def test_live_mode_picks_the_bundled_live_model():
 
 # -- the lookahead curve ----------------------------------------------------------------------
 
-def test_lookahead_curve_rows(tiny_model, live_model_path, tmp_path):
+def test_lookahead_curve_rows(tiny_model, live_model_path, tmp_path):  # noqa: F811
     from gesture_node.audio import io
     from gesture_node.bench import lookahead_curve
     wav = tmp_path / 'speech.wav'

@@ -16,9 +16,9 @@
 The latency / fidelity curve of live streaming: what each millisecond of lookahead buys.
 
 For every model (by default the bundled ``default.onnx`` and ``live.onnx``) and every lookahead
-of :data:`LOOKAHEADS` (0, 1, 2, 3, 5, 10 frames: 0, 67, 133, 200, 333, 667 ms), the speech files are streamed as a
-microphone graph streams them: 20 ms audio blocks -> the model's streaming MFCC -> the
-streaming generator with causal smoothing. Per setting:
+of :data:`LOOKAHEADS` (0, 1, 2, 3, 5, 10 frames: 0, 67, 133, 200, 333, 667 ms), the speech
+files are streamed as a microphone graph streams them: 20 ms audio blocks -> the model's
+streaming MFCC -> the streaming generator with causal smoothing. Per setting:
 
 * ``algorithmic_ms``: what the method waits for (lookahead + the MFCC window's second half and,
   for centred deltas, their two hops);
