@@ -158,11 +158,16 @@ def audio_msgs():
                                'installed: make ros builds it from ../shared/vendor/ros2-jazzy')
 
 
-def expected_rows(speech, coding, rate, channels=1):
-    """Return the offline MFCC of what tests/publish_audio.py sends (its S16LE samples)."""
+def expected_rows(speech, coding, rate, channels=1, deltas=None):
+    """
+    Return the offline MFCC of what tests/publish_audio.py sends (its S16LE samples).
+
+    ``deltas`` default: what the node computes by default ('auto': the bundled live model's).
+    """
     x, file_rate = soundfile.read(str(speech), dtype='float32', always_2d=True)
     q = (np.clip(resample(x.mean(axis=1), file_rate, rate), -1.0, 1.0) * 32767.0).astype('<i2')
-    return features.mfcc(resample(q.astype(np.float32) / 32768.0, rate, 16000))
+    deltas = runtime.resolve_deltas('auto') if deltas is None else deltas
+    return features.mfcc(resample(q.astype(np.float32) / 32768.0, rate, 16000), deltas)
 
 
 def publish(speech, env, tmp_path, *args, mfcc=None):
@@ -241,20 +246,19 @@ def test_run_mp3(audio_msgs, domain, tmp_path):
     """ros2 run audio_topic, mp3 at 16 kHz (audio_capture's default format): the speech."""
     probe, env = domain.probe, domain.env()
     speech = speech_wav(tmp_path)
-    pcm_rows = len(expected_rows(speech, 'wave', 16000))
+    pcm_rows = len(expected_rows(speech, 'wave', 16000, deltas='centered'))
     mfcc = Collector(probe, Image, 'audio/mfcc', DEEP_SENSOR_QOS)
     # gap_s 5: a loaded machine that stalls the node for gap_s mid-stream splits the utterance,
     # and the decoder restarted there loses frames while it finds the next MP3 frame
-    with ros2(['run', 'gesture_node', 'audio_topic', '--ros-args', '-p', 'gap_s:=5.0'], env,
+    with ros2(['run', 'gesture_node', 'audio_topic', '--ros-args', '-p', 'gap_s:=5.0', '-p',
+               'deltas:=centered'], env,
               tmp_path / 'run.log') as node:
         publish(speech, env, tmp_path, '--coding', 'mp3', '--rate', '16000', mfcc=mfcc)
         blocks = received_rows(mfcc, pcm_rows, node)
         node.stop_cleanly()
     rows = np.concatenate([r for r, _ in blocks])
     x, rate = soundfile.read(str(speech), dtype='float32')
-    # the node's default deltas ('auto'): those of the bundled live model
-    r, _, _, _ = best_alignment(rows, resample(x, rate, 16000), max_lag=3,
-                                deltas=runtime.resolve_deltas('auto'))
+    r, _, _, _ = best_alignment(rows, resample(x, rate, 16000), max_lag=3)
     print(f'audio_topic mp3: {len(rows)} rows (PCM {pcm_rows}), r = {r:.3f}')
     assert abs(len(rows) - pcm_rows) <= 3 and r > 0.9
 
