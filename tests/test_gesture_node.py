@@ -49,6 +49,7 @@ from gesture_node.ros import messages
 from gesture_node.ros.nodes.gesture import GestureNode
 from gesture_node.stream import generate
 from model_fixtures import tiny_model  # noqa: F401
+from robot_node_helpers import overrides
 
 T0 = 1000.0          # audio time of the first row (far in the past of the system clock)
 DEPTH = 2000         # the test's subscriptions keep every frame of a burst
@@ -249,6 +250,24 @@ def test_live_model_frames_equal_its_offline_output(harness, tmp_path, speech): 
     h.wait_for(lambda: h.statuses() and h.statuses()[-1].values, 'diagnostics')
     values = {kv.key: kv.value for kv in h.statuses()[-1].values}
     assert values['lookahead_ms'] == '133.3'
+
+
+def test_live_mode_loads_the_bundled_live_model_and_checks_its_lookahead(ros_context):
+    node = GestureNode(context=ros_context, parameter_overrides=overrides(mode='live'))
+    try:
+        assert node.model.name == 'live' and node.model.path.endswith('live.onnx')
+        assert node.stream.lookahead_frames == 2 and node.stream.exact
+    finally:
+        node.destroy_node()
+    node = GestureNode(context=ros_context, parameter_overrides=overrides(mode='scheduled'))
+    try:
+        assert node.model.name == 'default'
+    finally:
+        node.destroy_node()
+    with pytest.raises(GestureError, match='streams with 133 ms of lookahead, but lookahead_ms '
+                                           'is 300'):
+        GestureNode(context=ros_context,
+                    parameter_overrides=overrides(mode='live', lookahead_ms=300.0))
 
 
 def test_silent_topic_is_reported_and_the_node_keeps_running(harness, tiny_model,  # noqa: F811
