@@ -24,15 +24,13 @@ and gesture_body placed beside the robot. Parameters: config/NODE.yaml, then con
 (what `gesture run sim --mic` uses), then the launch arguments (gesture_node.ros.launch_helpers).
 """
 
-from gesture_node.ros.launch_helpers import launch_description
+from gesture_node.ros.launch_helpers import launch_description, LIVE_GESTURE_ARGUMENTS
 
 GRAPH = 'sim.yaml'
 ARGUMENTS = (
     ('device', '', "PortAudio input device: name, index or '' for the default"),
     ('robot', 'social_robot', 'bundled robot: urdf/ROBOT.urdf and config/robots/ROBOT.yaml'),
-    ('model', '', "generator .onnx ('' = the bundled models/live.onnx, made for a microphone)"),
-    ('lookahead_ms', '-1', "future audio a frame waits for: -1 = the model's own (a live "
-     "model's card; 300 ms for an offline model)"),
+    *LIVE_GESTURE_ARGUMENTS,
     ('use_sim_time', 'false', 'run every node on /clock'),
 )
 
@@ -41,10 +39,8 @@ def nodes(launch):
     """Return the nodes of the graph."""
     robot = launch.arg('robot')
     return [
-        launch.node('microphone', device=launch.arg('device'),
-                    deltas=launch.mfcc_deltas(launch.arg('model'))),
-        launch.node('gesture', mode='live', model=launch.arg('model'),
-                    lookahead_ms=launch.number('lookahead_ms')),
+        launch.live_source('microphone', device=launch.arg('device')),
+        launch.live_gesture(),
         launch.node('retarget', joint_map=robot),
         launch.node('sim_robot', joint_map=robot),
         *launch.robot_display(robot, simulated=True),

@@ -226,8 +226,7 @@ class StreamingMFCC:
         """Start a fresh stream computing ``deltas`` ('centered' or 'backward') deltas."""
         self.deltas = check_deltas(deltas)
         self.latency_samples = mfcc_latency_samples(deltas)
-        self._wait = _delta_reach(deltas)[1]
-        self._keep = _delta_reach(deltas)[0]
+        self._keep, self._wait = _delta_reach(deltas)   # rows kept before / awaited after
         self.reset()
 
     def reset(self):

@@ -94,8 +94,8 @@ def _speech_keys(sequences, clips):
 
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):
     """Return the rows of one model: one per lookahead, then ``exact``."""
-    exact_raw = [model.run_normalized(model.input_normalizer.apply(model.features(c.audio)))[1]
-                 for c in clips]
+    inputs = [model.features(c.audio) for c in clips]
+    exact_raw = [model.run_normalized(model.input_normalizer.apply(x))[1] for x in inputs]
     rows = []
     for frames_ahead in lookaheads:
         row = {'model': model.name, 'lookahead_ms': round(streamer.frames_to_ms(frames_ahead), 1),
@@ -121,7 +121,7 @@ def curve_rows(model, clips, lookaheads=LOOKAHEADS):
             'wrist_cm': float(err.mean()), 'wrist_cm_p95': _percentile(err, 95),
             'exact': bool(gen.exact), **_speech_keys(sequences, clips)})
         rows.append(row)
-    exact = [model.generate(model.features(c.audio)) for c in clips]
+    exact = [model.generate(x) for x in inputs]
     rows.append({'model': model.name, 'lookahead_ms': 'exact',
                  'lookahead_frames': model.lookahead, 'wrist_cm': 0.0, 'wrist_cm_p95': 0.0,
                  'exact': True, **_speech_keys(exact, clips)})

@@ -52,7 +52,7 @@ Discriminator: 6 x [Conv1d(k=3)-BN-ReLU] with MaxPool1d(2) after every second bl
 average over time, Linear; input MFCC (28) + body (42) + hands (126) channels, no face.
 """
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import torch
 from torch import nn
@@ -353,8 +353,7 @@ def make_live(generator, lookahead):
     """
     if generator.config.live:
         raise GestureError('make_live: the generator is already a live model')
-    config = ModelConfig.from_dict({**generator.config.to_dict(), 'lookahead': int(lookahead)})
-    live = Generator(config)
+    live = Generator(replace(generator.config, lookahead=int(lookahead)))
     live.load_state_dict(generator.state_dict())
     with torch.no_grad():
         for conv in live.modules():

@@ -57,6 +57,11 @@ COMMON_ARGUMENTS = (
      '(false: leave out these C++ nodes, e.g. where they are not installed)'),
     ('rviz', 'false', 'start rviz2 with rviz/gesture_node.rviz (robot model, TF, skeleton)'),
 )
+LIVE_GESTURE_ARGUMENTS = (     # the arguments of a live graph's gesture node (Launch.live_gesture)
+    ('model', '', "generator .onnx ('' = the bundled models/live.onnx, made for a microphone)"),
+    ('lookahead_ms', '-1', "future audio a frame waits for: -1 = the model's own (a live "
+     "model's card; 300 ms for an offline model)"),
+)
 TRUE_WORDS = ('true', '1', 'yes', 'on')
 FALSE_WORDS = ('false', '0', 'no', 'off')
 
@@ -114,6 +119,15 @@ class Launch:
         its card records.
         """
         return runtime.card_deltas_of(model) if model else 'auto'
+
+    def live_source(self, name, **overrides):
+        """Return MFCC source node ``name`` computing the deltas of the ``model`` argument's."""
+        return self.node(name, deltas=self.mfcc_deltas(self.arg('model')), **overrides)
+
+    def live_gesture(self):
+        """Return the live gesture node of LIVE_GESTURE_ARGUMENTS' values."""
+        return self.node('gesture', mode='live', model=self.arg('model'),
+                         lookahead_ms=self.number('lookahead_ms'))
 
     def config(self, name):
         """Return the path of config/``name`` in the share folder."""

@@ -113,6 +113,14 @@ def one_of(name, choices):
     return check
 
 
+def mfcc_deltas_param():
+    """Return the ``deltas`` parameter of the MFCC sources (microphone, audio_topic)."""
+    from gesture_node.model import runtime     # here: the other nodes need no onnxruntime
+    return Param('deltas', 'auto', "MFCC deltas: 'backward' for a live model, 'centered' for an "
+                 "offline one; 'auto' = those of the model a live gesture node loads by default",
+                 read_only=True, check=one_of('deltas', runtime.DELTA_CHOICES))
+
+
 def declare(node, params, apply=None):
     """
     Declare ``params`` on ``node``; return dict name -> starting value.

@@ -132,8 +132,7 @@ class GestureStream:
             raise GestureError(f'mode must be one of {", ".join(MODES)}, not {mode!r}')
         self.model = model
         self.mode = mode
-        self.mfcc_latency_s = (features.mfcc_latency_samples(getattr(model, 'deltas', 'centered'))
-                               / features.SAMPLE_RATE)
+        self.mfcc_latency_s = features.mfcc_latency_samples(model.deltas) / features.SAMPLE_RATE
         self._rest = _rest_vectors()
         self.lookahead_ms = AUTO_LOOKAHEAD_MS
         self.configure(AUTO_LOOKAHEAD_MS if lookahead_ms is None else lookahead_ms, smoothing,
@@ -188,7 +187,7 @@ class GestureStream:
 
     def _check_live_lookahead(self, lookahead_ms):
         """Refuse any lookahead but its card's for a live model."""
-        if self.mode != 'live' or not getattr(self.model, 'live', False):
+        if self.mode != 'live' or not self.model.live:
             return
         if lookahead_ms == AUTO_LOOKAHEAD_MS:
             return
@@ -206,11 +205,11 @@ class GestureStream:
     @property
     def lookahead_frames(self):
         """Return the lookahead of new utterances in frames (scheduled: the model's own)."""
-        own = int(getattr(self.model, 'lookahead', self.model.receptive_field))
+        own = int(self.model.lookahead)
         if self.mode == 'scheduled':
             return own
         if self.lookahead_ms == AUTO_LOOKAHEAD_MS:
-            if getattr(self.model, 'live', False):
+            if self.model.live:
                 return own
             return streamer.lookahead_frames_from_ms(DEFAULT_LIVE_LOOKAHEAD_MS)
         return streamer.lookahead_frames_from_ms(self.lookahead_ms)
@@ -225,8 +224,7 @@ class GestureStream:
     @property
     def exact(self):
         """Tell whether frames equal the offline network output (lookahead >= the model's)."""
-        return self.lookahead_frames >= int(getattr(self.model, 'lookahead',
-                                                    self.model.receptive_field))
+        return self.lookahead_frames >= int(self.model.lookahead)
 
     @property
     def algorithmic_latency_s(self):

@@ -99,12 +99,12 @@ class StreamingGenerator:
         self.model = model
         self.receptive_field = int(model.receptive_field)
         self.pooling = int(model.pooling_factor)
-        self.model_lookahead = int(getattr(model, 'lookahead', self.receptive_field))
+        self.model_lookahead = int(model.lookahead)
         self.lookahead = (self.model_lookahead if lookahead_frames is None
                           else int(lookahead_frames))
         if self.lookahead < 0:
             raise GestureError(f'lookahead must be >= 0 frames, not {self.lookahead}')
-        if getattr(model, 'live', False) and self.lookahead < self.model_lookahead:
+        if model.live and self.lookahead < self.model_lookahead:
             raise GestureError(minimum_lookahead_message(model, self.lookahead))
         self.smoothing_mode = smoothing_mode
         self.on_skeleton = on_skeleton

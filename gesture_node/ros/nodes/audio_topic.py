@@ -47,7 +47,7 @@ from gesture_node.errors import GestureError
 from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
-from gesture_node.ros.shell import declare, one_of, Param, run_node
+from gesture_node.ros.shell import declare, mfcc_deltas_param, Param, run_node
 
 AUDIO_DEPTH = 100        # reliable, deeper than audio_capture's publishers (10)
 MAX_HELD = 500           # chunks kept while no format is known (the oldest go first)
@@ -76,9 +76,7 @@ PARAMS = (
           floating=(-120.0, 0.0)),
     Param('gap_s', 0.5, 'no audio for this long (or a stamp this far off) ends an utterance: '
           'its MFCC is flushed', floating=(0.05, 60.0), read_only=True),
-    Param('deltas', 'auto', "MFCC deltas: 'backward' for a live model, 'centered' for an "
-          "offline one; 'auto' = those of the model a live gesture node loads by default",
-          read_only=True, check=one_of('deltas', runtime.DELTA_CHOICES)),
+    mfcc_deltas_param(),
     Param('frame_id', 'audio', 'header.frame_id of audio/mfcc', read_only=True),
 )
 

@@ -46,7 +46,7 @@ from gesture_node.audio.capture import LiveCapture
 from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
-from gesture_node.ros.shell import declare, one_of, Param, run_node
+from gesture_node.ros.shell import declare, mfcc_deltas_param, Param, run_node
 
 REPORT_S = 0.25          # diagnostics values refreshed this often (published at 1 Hz)
 
@@ -70,9 +70,7 @@ PARAMS = (
           floating=(0.05, 3600.0), read_only=True),
     Param('stall_s', 1.0, 'no audio for this long = device lost (s)', floating=(0.1, 60.0),
           read_only=True),
-    Param('deltas', 'auto', "MFCC deltas: 'backward' for a live model, 'centered' for an "
-          "offline one; 'auto' = those of the model a live gesture node loads by default",
-          read_only=True, check=one_of('deltas', runtime.DELTA_CHOICES)),
+    mfcc_deltas_param(),
     Param('frame_id', 'microphone', 'header.frame_id of audio/mfcc', read_only=True),
 )
 
