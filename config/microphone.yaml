@@ -6,7 +6,7 @@
     sample_rate: 48000       # capture rate (Hz), resampled to 16 kHz
     channels: 1              # averaged to mono
     block_ms: 20.0           # capture block
-    latency_ms: 100.0        # PortAudio latency; the ALSA pulse plugin drops audio below ~50
+    latency_ms: 60.0         # PortAudio's input latency (the capture buffer)
     gain_db: 0.0             # fixed gain
     agc: false               # slow running loudness normaliser (speech level towards -20 dBFS)
     vad_threshold_db: -40.0  # voice activity threshold, dBFS of 20 ms frames

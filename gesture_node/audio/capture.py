@@ -54,6 +54,7 @@ LOST_AUDIO_S = 0.25      # timeline behind the clock by more than this: samples 
 SETTLE_S = 1.0           # the first second of a stream refines its start time
 MAX_ADC_DELAY_S = 0.5    # PortAudio ADC delays beyond this are not believed,
 MAX_ADC_SPREAD_S = 0.01  # nor ones that vary by more than this within the first second
+DEFAULT_LATENCY_MS = 60.0  # PortAudio input latency: 30-100 ms had no overrun in the node bench
 
 
 @dataclass
@@ -75,7 +76,7 @@ class LiveCapture:
     """
 
     def __init__(self, device='', sample_rate=48000, channels=1, block_ms=20.0, gain_db=0.0,
-                 agc=False, vad_threshold_db=-40.0, latency_ms=100.0, reconnect_s=1.0,
+                 agc=False, vad_threshold_db=-40.0, latency_ms=DEFAULT_LATENCY_MS, reconnect_s=1.0,
                  reconnect_max_s=8.0, stall_s=1.0, start_timeout_s=5.0, clock=time.time,
                  stream_class=None, deltas='centered'):
         """

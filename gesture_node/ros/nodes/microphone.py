@@ -42,7 +42,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
-from gesture_node.audio.capture import LiveCapture
+from gesture_node.audio import capture
 from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
@@ -58,8 +58,9 @@ PARAMS = (
     Param('channels', 1, 'captured channels (averaged to mono)', integer=(1, 32),
           read_only=True),
     Param('block_ms', 20.0, 'capture block (ms)', floating=(2.0, 500.0), read_only=True),
-    Param('latency_ms', 100.0, "PortAudio's suggested input latency (ms); below ~50 ms the "
-          'ALSA PulseAudio plugin drops audio', floating=(1.0, 2000.0), read_only=True),
+    Param('latency_ms', capture.DEFAULT_LATENCY_MS, "PortAudio's suggested input latency (ms): "
+          'the capture buffer, so part of the end-to-end latency', floating=(1.0, 2000.0),
+          read_only=True),
     Param('gain_db', 0.0, 'fixed input gain (dB)', floating=(-60.0, 60.0)),
     Param('agc', False, 'running loudness normaliser (slow AGC towards -20 dBFS of speech)'),
     Param('vad_threshold_db', -40.0, 'voice activity threshold (dBFS of 20 ms frames)',
@@ -83,7 +84,7 @@ class MicrophoneNode(Node):
         super().__init__('microphone', **kwargs)
         values = declare(self, PARAMS, self._apply)
         self.frame_id = values['frame_id']
-        self.capture = LiveCapture(
+        self.capture = capture.LiveCapture(
             device=values['device'], sample_rate=values['sample_rate'],
             channels=values['channels'], block_ms=values['block_ms'],
             gain_db=values['gain_db'], agc=values['agc'],
