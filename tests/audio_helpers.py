@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 
 from gesture_node.audio import features
-from gesture_node.audio.io import write_wav
+from gesture_node.audio.io import load_audio, write_wav
 from shared_folder import SHARED_DATA
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -52,6 +52,22 @@ def speech_wav(folder):
     from gesture_node.audio.tts import speak
     path = pathlib.Path(folder) / 'speech.wav'
     write_wav(path, speak(TTS_TEXT), 16000)
+    return path
+
+
+def long_speech_wav(folder, seconds):
+    """
+    Return a WAV of :func:`speech_wav` repeated (0.4 s apart) to at least ``seconds``.
+
+    The audio_player sends MFCC ``lead_s`` (6.5 s) ahead, so a scheduled gesture node
+    publishes every frame of a shorter file in one burst as the graph starts; a subscriber
+    matched a moment later sees none of them. Speech longer than the lead keeps frames coming.
+    """
+    samples, rate = load_audio(str(speech_wav(folder)), 16000)
+    gap = np.zeros(int(0.4 * rate), np.float32)
+    repeats = int(np.ceil(seconds * rate / (len(samples) + len(gap))))
+    path = pathlib.Path(folder) / 'long_speech.wav'
+    write_wav(path, np.concatenate([np.concatenate([samples, gap])] * repeats), rate)
     return path
 
 

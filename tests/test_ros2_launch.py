@@ -36,7 +36,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from audio_helpers import private_pulseaudio, speech_wav
+from audio_helpers import long_speech_wav, private_pulseaudio, speech_wav
 from gesture_node.drivers.emulators.dynamixel_bus import DynamixelBusEmulator
 from gesture_node.drivers.emulators.dynamixel_process import servos_of_joint_map
 from gesture_node.drivers.emulators.maestro import MaestroPty
@@ -50,6 +50,10 @@ GRAPH_UP_S = 30.0                   # x LOAD_MARGIN: nodes started and publishin
 # The bus emulator answers from this process, which also spins the probe: under load a reply
 # takes longer than a real servo's (as in test_dynamixel_driver_node).
 EMULATOR_LATENCY_MS = 150.0
+SCHEDULED_SPEECH_S = 14.0           # > the audio_player's 6.5 s lead (long_speech_wav)
+LONG_SENTENCE = ('Hello! I am a robot. I move my arms and my head when I talk, and I keep on '
+                 'talking for a while, so that everyone who joins late still sees me gesture '
+                 'while I speak to them about the weather, the news and the plans for today.')
 NODE_EXECUTABLES = sorted(t.executable for t in registry.NODE_TYPES.values())
 
 
@@ -109,7 +113,8 @@ def test_playback_launch_speaks_into_the_simulated_robot(domain, tmp_path):
     """sim_playback.launch.py (TTS): audio_player -> gesture -> retarget -> sim_robot."""
     probe, env = domain.probe, domain.env()
     topics = collectors(probe)
-    with ros2(['launch', 'gesture_node', 'sim_playback.launch.py', NO_TF], env,
+    with ros2(['launch', 'gesture_node', 'sim_playback.launch.py', f'say:={LONG_SENTENCE}',
+               NO_TF], env,
               tmp_path / 'launch.log') as launch:
         wait_for_messages(topics, launch, what=['[audio_player]: finished'])
         out = launch.stop_cleanly()
@@ -122,7 +127,7 @@ def test_playback_launch_of_a_file_on_sim_time(domain, tmp_path):
     probe, env = domain.probe, domain.env()
     topics = collectors(probe)
     topics['/clock'] = Collector(probe, Clock, '/clock', 100)
-    speech = speech_wav(tmp_path)
+    speech = long_speech_wav(tmp_path, SCHEDULED_SPEECH_S)
     with ros2(['launch', 'gesture_node', 'sim_playback.launch.py', f'file:={speech}',
                'use_sim_time:=true', NO_TF], env, tmp_path / 'launch.log') as launch:
         wait_for_messages(topics, launch, what=[f'[audio_player]: finished file {speech}'])
