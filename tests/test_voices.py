@@ -97,6 +97,33 @@ def test_real_speech_becomes_clips_with_teacher_motion(tmp_path):
         corpus.synth_corpus(str(tmp_path / 'x'), 0.2, real_speech=[str(tmp_path / 'corpus')])
 
 
+@pytest.mark.skipif(shutil.which('sox') is None, reason='sox is not installed')
+def test_real_speech_copies_are_new_speakers(tmp_path):
+    """--real-speech-copies 3 --minutes 0: the recording as is, then two perturbed speakers."""
+    folder = tmp_path / 'recordings'
+    folder.mkdir()
+    utt = speech.engine().synthesize('We will talk about robots that move their hands.',
+                                     voice='en', rate=150, pitch=40, pitch_range=50,
+                                     amplitude=100)
+    soundfile.write(str(folder / 'rec.wav'), utt.audio, utt.sample_rate)
+    out = tmp_path / 'corpus'
+    manifest = corpus.synth_corpus(str(out), 0, seed=3, progress=False,
+                                   real_speech=[str(folder)], real_copies=3)
+    assert [c['voice'] for c in manifest['clips']] == ['real', 'real-perturbed', 'real-perturbed']
+    assert manifest['real_speech']['copies'] == 3
+    loaded = [clips.load_clip(str(out / c['file'])) for c in manifest['clips']]
+    assert loaded[0].meta['perturbation'] == {'pitch_semitones': 0.0, 'tempo': 1.0,
+                                              'vocal_tract': 1.0}
+    changes = [c.meta['perturbation'] for c in loaded[1:]]
+    assert changes[0] != changes[1] and all(c['tempo'] != 1.0 for c in changes)
+    for clip in loaded:
+        assert clip.meta['nuclei'] >= 5 and np.isfinite(clip.sequence.body).all()
+    with pytest.raises(GestureError, match='--real-speech-copies must be a whole number'):
+        corpus.synth_corpus(str(tmp_path / 'y'), 0, real_speech=[str(folder)], real_copies=0)
+    with pytest.raises(GestureError, match='0 only with --real-speech'):
+        corpus.synth_corpus(str(tmp_path / 'z'), 0)
+
+
 def test_a_voice_that_writes_no_audio_is_a_clear_error(tmp_path, monkeypatch):
     """A broken engine (here a flite that writes an empty file) fails one sentence clearly."""
     fake = tmp_path / 'bin'

@@ -262,11 +262,13 @@ def _finish_clip(performance, audio, rng, style, body_scale, meta, summary):
     return clip, summary
 
 
-def make_real_clip(paths, seed, index):
+def make_real_clip(paths, seed, index, copy=0):
     """
     Perform recorded speech: ``paths`` (audio files) joined with 0.3-2 s pauses into one clip.
 
-    The teacher hears the recording itself (no perturbation); return (Clip, summary).
+    Copy 0 of a recording is heard as recorded; later copies (``--real-speech-copies``) go
+    through a speaker perturbation first (pitch, tempo, vocal-tract length, always drawn), so one
+    speaker becomes several. Return (Clip, summary).
     """
     rng = np.random.default_rng([seed, 2 ** 30 + index])
     style = motion.STYLES[sorted(motion.STYLES)[int(rng.integers(len(motion.STYLES)))]]
@@ -276,6 +278,8 @@ def make_real_clip(paths, seed, index):
         x, _ = audio_io.load_audio(path, SAMPLE_RATE)
         pieces += [x, np.zeros(int(rng.uniform(*SILENCE_SECONDS) * SAMPLE_RATE), np.float32)]
     audio = np.concatenate(pieces)
+    perturbation = voices.draw_perturbation(rng, p=1.0 if copy else 0.0)
+    audio = voices.perturb(audio, SAMPLE_RATE, perturbation)
     audio = np.pad(audio, (0, int(np.ceil(audio.size * frames.FPS / SAMPLE_RATE))
                            * SAMPLE_RATE // frames.FPS - audio.size + SAMPLE_RATE // frames.FPS))
     audio = audio_io.normalize_loudness(audio, SAMPLE_RATE)
@@ -286,7 +290,9 @@ def make_real_clip(paths, seed, index):
     return _finish_clip(performance, audio, rng, style, body_scale, {
         'subject': 'real-speech', 'source': 'gesture_node synth-corpus --real-speech',
         'licence': REAL_LICENCE, 'seed': [int(seed), 2 ** 30 + int(index)], 'files': names,
-    }, {'voice': 'real', 'sentences': len(paths), 'onset_errors': [], 'offset_errors': [],
+        'copy': int(copy), 'perturbation': perturbation,
+    }, {'voice': 'real' if copy == 0 else 'real-perturbed', 'sentences': len(paths),
+        'onset_errors': [], 'offset_errors': [],
         'stress_matched': [], 'unknown_phonemes': [], 'engine': 'recording',
         'stress_check': None})
 
@@ -298,8 +304,8 @@ def _clip_name(index):
 def _work(task):
     """Worker process: make and save one clip; return its summary."""
     out_dir, seed, index, target = task
-    if isinstance(target, list):                  # recorded speech files
-        clip, summary = make_real_clip(target, seed, index)
+    if isinstance(target, tuple):                 # (recorded speech files, copy)
+        clip, summary = make_real_clip(target[0], seed, index, copy=target[1])
         name = f'real_{index:05d}.npz'
     else:
         clip, summary = make_clip(seed, index, target)
@@ -309,9 +315,9 @@ def _work(task):
     return summary
 
 
-def plan_real(paths, seed, clip_seconds=CLIP_SECONDS):
-    """Group recorded speech files (in a seeded random order) into clips of 10-40 s."""
-    rng = np.random.default_rng([seed, 2 ** 31 + 1])
+def plan_real(paths, seed, clip_seconds=CLIP_SECONDS, copy=0):
+    """Group recorded speech files (in a seeded random order, new for each copy) into clips of 10-40 s."""
+    rng = np.random.default_rng([seed, 2 ** 31 + 1] + ([copy] if copy else []))
     order = [paths[i] for i in rng.permutation(len(paths))]
     groups, current, seconds = [], [], 0.0
     target = rng.uniform(*clip_seconds)
@@ -327,13 +333,14 @@ def plan_real(paths, seed, clip_seconds=CLIP_SECONDS):
     return groups
 
 
-def _check_arguments(out_dir, minutes, seed, jobs):
+def _check_arguments(out_dir, minutes, seed, jobs, real_speech=False):
     try:
         minutes = float(minutes)
     except (TypeError, ValueError):
         raise GestureError(f'--minutes must be a number, got {minutes!r}') from None
-    if not math.isfinite(minutes) or minutes <= 0:
-        raise GestureError(f'--minutes must be a positive number of minutes, got {minutes:g}')
+    if not math.isfinite(minutes) or minutes < 0 or (minutes == 0 and not real_speech):
+        raise GestureError(f'--minutes must be a positive number of minutes (0 only with '
+                           f'--real-speech), got {minutes:g}')
     if minutes > MAX_MINUTES:
         raise GestureError(f'--minutes {minutes:g} is more than {MAX_MINUTES} (100 hours, about '
                            '27 GB); generate several corpora with different seeds instead')
@@ -377,7 +384,8 @@ def _stats(values):
             'mean_signed_ms': round(float(np.mean(values)) * 1000, 1)}
 
 
-def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()):
+def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=(),
+                 real_copies=1):
     """
     Write a synthetic corpus of about ``minutes`` minutes into ``out_dir``; return its manifest.
 
@@ -385,16 +393,22 @@ def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()
     forked from a clean multiprocessing forkserver (a script that calls this must guard its
     top level with ``if __name__ == '__main__':``, as multiprocessing requires). The manifest
     (also written as ``out_dir/dataset.json``) lists the clips and how they were made; it
-    holds no timestamps or paths, so the same seed gives the same folder.
+    holds no timestamps or paths, so the same seed gives the same folder. ``real_speech`` is
+    performed ``real_copies`` times: as recorded, then under new speaker perturbations.
     """
-    minutes = _check_arguments(out_dir, minutes, seed, jobs)
+    minutes = _check_arguments(out_dir, minutes, seed, jobs, real_speech=bool(real_speech))
+    if int(real_copies) != real_copies or not 1 <= real_copies <= 100:
+        raise GestureError(f'--real-speech-copies must be a whole number from 1 to 100, '
+                           f'not {real_copies}')
     _clear_previous(out_dir)
     os.makedirs(out_dir, exist_ok=True)
     targets = plan_clips(minutes, seed)
     tasks = [(out_dir, int(seed), i, d) for i, d in enumerate(targets)]
     real_files = speech_files(real_speech) if real_speech else []
-    for i, group in enumerate(plan_real(real_files, seed)):
-        tasks.append((out_dir, int(seed), i, group))
+    groups = [(group, copy) for copy in range(int(real_copies) if real_files else 0)
+              for group in plan_real(real_files, seed, copy=copy)]
+    for i, (group, copy) in enumerate(groups):
+        tasks.append((out_dir, int(seed), i, (group, copy)))
         targets.append(sum(soundfile.info(p).duration + 1.0 for p in group))
     started = time.monotonic()
     summaries = []
@@ -422,7 +436,7 @@ def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()
             bar.close()
     summaries.sort(key=lambda s: s['file'])
     manifest = _manifest(summaries, minutes, seed)
-    manifest['real_speech'] = {'files': len(real_files),
+    manifest['real_speech'] = {'files': len(real_files), 'copies': int(real_copies),
                                'folders': [os.path.basename(os.path.normpath(p))
                                            for p in real_speech],
                                'licence': REAL_LICENCE} if real_files else None
@@ -534,7 +548,8 @@ def add_arguments(parser):
     """Add the ``synth-corpus`` options to an argparse parser."""
     parser.add_argument('-o', '--output', required=True, help='output dataset folder')
     parser.add_argument('--minutes', type=float, required=True,
-                        help='minutes of speech to generate (clips of 10-40 s)')
+                        help='minutes of TTS speech to generate (clips of 10-40 s; 0 with '
+                             '--real-speech: only the recordings)')
     parser.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
     parser.add_argument('--jobs', type=int, default=1,
                         help='worker processes (default 1); the output does not depend on it')
@@ -542,13 +557,18 @@ def add_arguments(parser):
                         help='recorded speech (files or folders of .wav/.flac/...) to perform '
                              'as well, joined into 10-40 s clips; its licence must allow '
                              'your use of the weights')
+    parser.add_argument('--real-speech-copies', type=int, default=1, metavar='N',
+                        help='perform the recorded speech N times (default 1): as recorded, '
+                             'then N-1 times under a new speaker perturbation (pitch, tempo, '
+                             'vocal-tract length) and grouping')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
 def main(args):
     """Run ``gesture synth-corpus`` with parsed ``args``; print a one-line summary."""
     manifest = synth_corpus(args.output, args.minutes, seed=args.seed, jobs=args.jobs,
-                            progress=not args.no_progress, real_speech=args.real_speech)
+                            progress=not args.no_progress, real_speech=args.real_speech,
+                            real_copies=args.real_speech_copies)
     print(f'{args.output}: {len(manifest["clips"])} clips, {manifest["minutes"]:.2f} min in '
           f'{manifest["wall_time_s"]:.1f} s; r(jawOpen, loudness) = '
           f'{manifest["metrics"]["r_jaw_loudness_mean"]:.2f}')
