@@ -316,7 +316,7 @@ def _work(task):
 
 
 def plan_real(paths, seed, clip_seconds=CLIP_SECONDS, copy=0):
-    """Group recorded speech files (in a seeded random order, new for each copy) into clips of 10-40 s."""
+    """Group recorded speech files (in a seeded order, new for each copy) into 10-40 s clips."""
     rng = np.random.default_rng([seed, 2 ** 31 + 1] + ([copy] if copy else []))
     order = [paths[i] for i in rng.permutation(len(paths))]
     groups, current, seconds = [], [], 0.0
