@@ -177,6 +177,52 @@ def test_losses_are_masked_means_in_physical_units():
         0.37 * 0.25 + 600 * 0.1 + 840 * 0.02)
 
 
+def _arms(x_of_t):
+    """(body, hands) tensors (1, C, T) at rest but for all arm/hand points at x = x_of_t (m)."""
+    t = len(x_of_t)
+    body, hands = torch.zeros(1, 42, t), torch.zeros(1, 126, t)
+    body[0, [c for c in steps.ARM_CHANNELS if c % 3 == 0]] = torch.as_tensor(x_of_t).float()
+    hands[0, 0::3] = torch.as_tensor(x_of_t).float()
+    return body, hands
+
+
+def test_speed_loss_charges_when_the_arms_move_not_where_to():
+    from gesture_node.evaluate import metrics
+    ones = {'body': torch.ones(1, 42, 1), 'hands': torch.ones(1, 126, 1)}   # scales: metres
+    # constant velocity: the profile is the metric's arm speed (m/s)
+    body, hands = _arms(np.linspace(0, 0.2, 16))
+    profile = steps.arm_speed_profile(body, hands, ones)
+    seq = frames.GestureSequence.from_decoder_vectors(
+        np.zeros((16, 52), np.float32), body[0].numpy().T, hands[0].numpy().T)
+    np.testing.assert_allclose(profile[0].numpy(), metrics.arm_speed(seq)[1:], rtol=1e-4)
+    stroke = np.r_[np.zeros(8), np.linspace(0, 0.15, 5), np.full(11, 0.15)]
+    late = np.r_[np.zeros(12), np.linspace(0, 0.15, 5), np.full(7, 0.15)]
+    target_body, target_hands = _arms(stroke)
+    batch = {'body': target_body, 'hands': target_hands,
+             'body_mask': torch.ones(1, 42, 24), 'hands_mask': torch.ones(1, 126, 24)}
+    mirrored = _arms(-stroke)                     # same timing, the other way: no charge
+    assert float(steps.speed_loss(*mirrored, batch, ones)) < 1e-3
+    assert float(steps.reconstruction_losses(
+        (torch.zeros(1, 52, 24),) + mirrored, dict(batch, face=torch.zeros(1, 52, 24),
+                                                   face_mask=torch.ones(1, 52, 24)),
+        dict(ones, face=torch.ones(1, 52, 1)))['hands']) > 0.05
+    # 0.27 s late: 0.5625 m/s off on the 8 of 23 steps where one of the two strokes moves
+    off = float(steps.speed_loss(*_arms(late), batch, ones))
+    assert off == pytest.approx(0.5625 * 8 / 23, rel=1e-3)
+    batch['hands_mask'][..., :] = 0               # a lost hand: no step counts, no NaN
+    assert float(steps.speed_loss(*_arms(late), batch, ones)) == 0.0
+
+
+def test_the_speed_term_trains_and_is_logged(toy_data, tmp_path):
+    run = str(tmp_path / 'run')
+    result = trainer.train(toy_data, run, config=tiny_config(tmp_path, loss={'speed': 100.0}),
+                           progress=False)
+    assert np.isfinite(result['losses']['speed']) and 'speed' in result['val']
+    assert all(r['speed'] != '' for r in log_rows(run)) and log_rows(run, 'val')[0]['speed']
+    with open(REPO / 'config' / 'train' / 'speed.yaml') as f:
+        assert yaml.safe_load(f) == {'loss': {'speed': 100.0}}
+
+
 def test_batch_order_is_a_seeded_permutation_per_epoch():
     n, b = 23, 5                                  # 4 batches per epoch, 3 windows left out
     epoch0 = np.concatenate([batches.batch_indices(n, b, 7, i) for i in range(4)])

@@ -39,6 +39,9 @@ loss:
   body: 600.0               # L1 (13 keypoints + head rotation)
   hands: 840.0              # L1
   adversarial: 5.0          # BCE GAN loss of the generator (paper and velocity_gan only)
+  speed: 0.0                # L1 of the arm-speed profile (m/s, mean of the 6 arm joints and
+                            # 42 hand keypoints per frame step): when the arms move, not where
+                            # to; 0 = the paper's objective (config/train/speed.yaml)
 
 optimizer:                  # Adam for generator and discriminator
   lr: 0.0005

@@ -17,8 +17,13 @@
 import torch
 import torch.nn.functional as F  # noqa: N812
 
+from gesture_node import frames
+from gesture_node.evaluate import metrics
 from gesture_node.train.batches import PARTS
 from gesture_node.train.batches import to_tensors
+
+# Body channels of the six arm joints (x, y, z each), the joints metrics.arm_speed averages.
+ARM_CHANNELS = [3 * j + k for j in metrics.ARM_JOINTS for k in range(3)]
 
 
 # -- losses -----------------------------------------------------------------------------------
@@ -41,9 +46,39 @@ def reconstruction_losses(outputs, batch, scales):
     return losses
 
 
+def arm_speed_profile(body, hands, scales):
+    """
+    Mean speed per frame step of the six arm joints and the 42 hand keypoints, (B, T - 1).
+
+    The training twin of ``metrics.arm_speed`` (whose minima are the motion beats), from
+    (B, C, T) normalised outputs: forward differences in loss units per second.
+    """
+    points = torch.cat([body[:, ARM_CHANNELS] * scales['body'][:, ARM_CHANNELS],
+                        hands * scales['hands']], dim=1)
+    b, c, t = points.shape
+    step = points.diff(dim=2).reshape(b, c // 3, 3, t - 1)
+    return (step.pow(2).sum(dim=2) + 1e-10).sqrt().mean(dim=1) * frames.FPS
+
+
+def speed_loss(body, hands, batch, scales):
+    """
+    L1 between the predicted and the target arm-speed profiles (``loss.speed``).
+
+    Where a target's stroke, hold and retraction happen is a function of the audio, while its
+    direction and size are the teacher's free choices; position L1 weighs both alike, this term
+    only the first. Frame steps where an arm or hand target is masked out do not count.
+    """
+    valid = torch.cat([batch['body_mask'][:, ARM_CHANNELS], batch['hands_mask']],
+                      dim=1).amin(dim=1)
+    valid = torch.minimum(valid[:, 1:], valid[:, :-1])
+    error = (arm_speed_profile(body, hands, scales)
+             - arm_speed_profile(batch['body'], batch['hands'], scales)).abs()
+    return (error * valid).sum() / valid.sum().clamp_min(1e-8)
+
+
 def weighted_total(losses, weights):
     """Sum of ``losses`` times their ``weights`` (config ``loss`` section)."""
-    return sum(weights[k] * v for k, v in losses.items())
+    return sum(weights.get(k, 0.0) * v for k, v in losses.items())
 
 
 def _real_motion(batch, body, hands):
@@ -64,6 +99,8 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights):
     """
     face, body, hands = generator(batch['mfcc'])
     rec = reconstruction_losses((face, body, hands), batch, scales)
+    if weights.get('speed', 0.0) > 0:
+        rec['speed'] = speed_loss(body, hands, batch, scales)
     loss_g = weighted_total(rec, weights)
     losses = {k: v.item() for k, v in rec.items()}
     if discriminator is not None:
@@ -89,16 +126,20 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights):
 def validate(generator, data, stats, scales, weights, device, batch_size):
     """Mean weighted reconstruction losses over all windows of ``data`` (eval mode)."""
     generator.eval()
-    sums, count = {p: 0.0 for p in PARTS}, 0
+    names = PARTS + (('speed',) if weights.get('speed', 0.0) > 0 else ())
+    sums, count = {p: 0.0 for p in names}, 0
     with torch.no_grad():
         for batch in data.batches(batch_size, shuffle=False, stats=stats):
             b = to_tensors(batch, device)
-            losses = reconstruction_losses(generator(b['mfcc']), b, scales)
+            outputs = generator(b['mfcc'])
+            losses = reconstruction_losses(outputs, b, scales)
+            if 'speed' in names:
+                losses['speed'] = speed_loss(outputs[1], outputs[2], b, scales)
             n = batch['mfcc'].shape[0]
-            for p in PARTS:
+            for p in names:
                 sums[p] += float(losses[p]) * n
             count += n
     generator.train()
-    out = {p: sums[p] / count for p in PARTS}
+    out = {p: sums[p] / count for p in names}
     out['total'] = weighted_total(out, weights)
     return out

@@ -45,8 +45,9 @@ written atomically every ``checkpoint_every`` iterations, at the end and on SIGI
 models, optimisers, RNG states and iteration are restored (bit-for-bit on CPU).
 
 log.csv columns: iteration, wall_time (s of training), split (train | val), total, face, body,
-hands, adversarial, discriminator. A val row's total is the weighted regression loss (no
-adversarial term) over the whole validation split; it chooses ``best.pt``.
+hands, adversarial, discriminator, speed (``loss.speed`` > 0 only). A val row's total is the
+weighted regression loss (no adversarial term) over the whole validation split; it chooses
+``best.pt``.
 """
 
 import json
