@@ -305,6 +305,10 @@ def test_resume_is_exact(toy_data, tmp_path):
     run = str(tmp_path / 'b')
     first = trainer.train(toy_data, run, config=config, iterations=3, progress=False)
     assert first['iteration'] == 3
+    last = os.path.join(run, 'checkpoints', 'last.pt')   # as written before loss.speed existed
+    state = checkpoints.load_checkpoint(last)
+    del state['config']['loss']['speed']
+    checkpoints.save_checkpoint(last, state)
     resumed = trainer.train(toy_data, run, resume=True, iterations=6, progress=False)
     assert resumed['iteration'] == 6
     assert resumed['losses'] == straight['losses']

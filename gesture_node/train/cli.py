@@ -27,6 +27,7 @@ from gesture_node.train.checkpoints import load_checkpoint
 from gesture_node.train.checkpoints import load_state
 from gesture_node.train.config import lstm_config
 from gesture_node.train.config import model_config
+from gesture_node.train.config import saved_config
 from gesture_node.train.trainer import train
 
 
@@ -47,7 +48,7 @@ def export_run(run_dir, path, checkpoint='best', name=None):
                   file=sys.stderr)
             ckpt, checkpoint = last, 'last'
     state = load_checkpoint(ckpt)
-    cfg = state['config']
+    cfg = saved_config(state['config'], ckpt)
     generator, _ = baselines.build_models(cfg['method'], model_config(cfg), lstm_config(cfg))
     load_state(generator, state['generator'], 'generator', ckpt)
     stats = stats_from_json(state['stats'])

@@ -66,6 +66,11 @@ def merge_config(base, new, where, prefix=''):
     return out
 
 
+def saved_config(cfg, where):
+    """Return a checkpoint's config, with keys added since it was written at their defaults."""
+    return merge_config(DEFAULTS, cfg, where)
+
+
 def _check_number(cfg, dotted, integer=False, low=None, high=None, where='config'):
     value = cfg
     for key in dotted.split('.'):

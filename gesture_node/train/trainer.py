@@ -84,6 +84,7 @@ from gesture_node.train.config import load_config
 from gesture_node.train.config import lstm_config
 from gesture_node.train.config import merge_config
 from gesture_node.train.config import model_config
+from gesture_node.train.config import saved_config
 from gesture_node.train.finetune import init_from
 from gesture_node.train.progress import RunLog
 from gesture_node.train.progress import SHORT_NAMES
@@ -132,8 +133,8 @@ def train(data, run_dir, config=None, resume=False, init_model=None, device='cpu
             raise GestureError('--resume continues RUN with its own config.yaml and seed: '
                                'drop --config / --init-model / --seed')
         state = load_checkpoint(last_path, device)
-        cfg = merge_config(state['config'], {'iterations': iterations} if iterations else {},
-                           last_path)
+        cfg = merge_config(saved_config(state['config'], last_path),
+                           {'iterations': iterations} if iterations else {}, last_path)
         check_config(cfg, last_path)
     else:
         if os.path.isfile(last_path):
