@@ -217,6 +217,8 @@ def test_ros2_run_starts_every_executable_and_sigint_stops_it(domain, tmp_path):
 def test_namespaced_launch_keeps_the_params_files(domain, tmp_path):
     """Under PushRosNamespace the params files apply; under -r __ns:= an edited one does."""
     probe, env = domain.probe, domain.env()
+    # speech longer than the player's lead, so body frames still come once the probe matches
+    arguments = {'publish_tf': 'false', 'say': LONG_SENTENCE}
     wrapper = tmp_path / 'robot1.launch.py'
     wrapper.write_text(
         'from ament_index_python.packages import get_package_share_directory\n'
@@ -230,7 +232,7 @@ def test_namespaced_launch_keeps_the_params_files(domain, tmp_path):
         "        PushRosNamespace('robot1'),\n"
         '        IncludeLaunchDescription(PythonLaunchDescriptionSource(\n'
         "            share + '/launch/sim_playback.launch.py'),\n"
-        "            launch_arguments={'publish_tf': 'false'}.items())])])\n")
+        f'            launch_arguments={arguments!r}.items())])])\n')
     edited = yaml.safe_load((REPO / 'config' / 'gesture.yaml').read_text())
     edited['/**/gesture']['ros__parameters']['rest_ease_s'] = 0.75     # default 0.5
     params = tmp_path / 'gesture.yaml'
