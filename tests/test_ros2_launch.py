@@ -217,7 +217,8 @@ def test_ros2_run_starts_every_executable_and_sigint_stops_it(domain, tmp_path):
 def test_namespaced_launch_keeps_the_params_files(domain, tmp_path):
     """Under PushRosNamespace the params files apply; under -r __ns:= an edited one does."""
     probe, env = domain.probe, domain.env()
-    # speech longer than the player's lead, so body frames still come once the probe matches
+    # speech longer than the player's lead, so body frames still come once the probe matches;
+    # the graph is stopped after the speech, as in the playback tests
     arguments = {'publish_tf': 'false', 'say': LONG_SENTENCE}
     wrapper = tmp_path / 'robot1.launch.py'
     wrapper.write_text(
@@ -239,7 +240,7 @@ def test_namespaced_launch_keeps_the_params_files(domain, tmp_path):
     params.write_text(yaml.safe_dump(edited))
     topics = collectors(probe, '/robot1')
     with ros2(['launch', str(wrapper)], env, tmp_path / 'launch.log') as launch:
-        wait_for_messages(topics, launch)
+        wait_for_messages(topics, launch, what=['[robot1.audio_player]: finished'])
         # values of config/sim.yaml and config/audio_player.yaml, not the nodes' defaults
         assert parameter(probe, '/robot1/gesture', 'mode') == 'scheduled'
         assert parameter(probe, '/robot1/audio_player', 'lead_s') == 6.5
