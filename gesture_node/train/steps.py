@@ -35,14 +35,20 @@ def loss_scales(stats, units, device):
             for p in PARTS}
 
 
-def reconstruction_losses(outputs, batch, scales):
-    """Masked L2 (face) and L1 (body, hands) errors, each the mean over valid entries."""
+def reconstruction_losses(outputs, batch, scales, speed=False):
+    """
+    Masked L2 (face) and L1 (body, hands) errors, each the mean over valid entries.
+
+    ``speed``: also the arm-speed term (:func:`speed_loss`), as ``losses['speed']``.
+    """
     losses = {}
     for part, prediction in zip(PARTS, outputs):
         diff = (prediction - batch[part]) * scales[part]
         error = diff.pow(2) if part == 'face' else diff.abs()
         mask = batch[f'{part}_mask']
         losses[part] = (error * mask).sum() / mask.sum().clamp_min(1e-8)
+    if speed:
+        losses['speed'] = speed_loss(outputs[1], outputs[2], batch, scales)
     return losses
 
 
@@ -78,7 +84,7 @@ def speed_loss(body, hands, batch, scales):
 
 def weighted_total(losses, weights):
     """Sum of ``losses`` times their ``weights`` (config ``loss`` section)."""
-    return sum(weights.get(k, 0.0) * v for k, v in losses.items())
+    return sum(weights[k] * v for k, v in losses.items())
 
 
 def _real_motion(batch, body, hands):
@@ -98,9 +104,7 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights):
     discriminator (GAN methods) and total (what the generator minimised).
     """
     face, body, hands = generator(batch['mfcc'])
-    rec = reconstruction_losses((face, body, hands), batch, scales)
-    if weights.get('speed', 0.0) > 0:
-        rec['speed'] = speed_loss(body, hands, batch, scales)
+    rec = reconstruction_losses((face, body, hands), batch, scales, speed=weights['speed'] > 0)
     loss_g = weighted_total(rec, weights)
     losses = {k: v.item() for k, v in rec.items()}
     if discriminator is not None:
@@ -126,20 +130,17 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights):
 def validate(generator, data, stats, scales, weights, device, batch_size):
     """Mean weighted reconstruction losses over all windows of ``data`` (eval mode)."""
     generator.eval()
-    names = PARTS + (('speed',) if weights.get('speed', 0.0) > 0 else ())
-    sums, count = {p: 0.0 for p in names}, 0
+    sums, count = {}, 0
     with torch.no_grad():
         for batch in data.batches(batch_size, shuffle=False, stats=stats):
             b = to_tensors(batch, device)
-            outputs = generator(b['mfcc'])
-            losses = reconstruction_losses(outputs, b, scales)
-            if 'speed' in names:
-                losses['speed'] = speed_loss(outputs[1], outputs[2], b, scales)
+            losses = reconstruction_losses(generator(b['mfcc']), b, scales,
+                                           speed=weights['speed'] > 0)
             n = batch['mfcc'].shape[0]
-            for p in names:
-                sums[p] += float(losses[p]) * n
+            for name, value in losses.items():
+                sums[name] = sums.get(name, 0.0) + float(value) * n
             count += n
     generator.train()
-    out = {p: sums[p] / count for p in names}
+    out = {name: total / count for name, total in sums.items()}
     out['total'] = weighted_total(out, weights)
     return out

@@ -333,7 +333,7 @@ def plan_real(paths, seed, clip_seconds=CLIP_SECONDS, copy=0):
     return groups
 
 
-def _check_arguments(out_dir, minutes, seed, jobs, real_speech=False):
+def _check_arguments(out_dir, minutes, seed, jobs, real_speech=False, real_copies=1):
     try:
         minutes = float(minutes)
     except (TypeError, ValueError):
@@ -348,6 +348,9 @@ def _check_arguments(out_dir, minutes, seed, jobs, real_speech=False):
         raise GestureError(f'--seed must be a non-negative integer, got {seed!r}')
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise GestureError(f'--jobs must be a positive integer, got {jobs!r}')
+    if int(real_copies) != real_copies or not 1 <= real_copies <= 100:
+        raise GestureError(f'--real-speech-copies must be a whole number from 1 to 100, '
+                           f'not {real_copies}')
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise GestureError(f'{out_dir}: exists and is not a folder')
     return minutes
@@ -396,16 +399,14 @@ def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()
     holds no timestamps or paths, so the same seed gives the same folder. ``real_speech`` is
     performed ``real_copies`` times: as recorded, then under new speaker perturbations.
     """
-    minutes = _check_arguments(out_dir, minutes, seed, jobs, real_speech=bool(real_speech))
-    if int(real_copies) != real_copies or not 1 <= real_copies <= 100:
-        raise GestureError(f'--real-speech-copies must be a whole number from 1 to 100, '
-                           f'not {real_copies}')
+    minutes = _check_arguments(out_dir, minutes, seed, jobs, real_speech=bool(real_speech),
+                               real_copies=real_copies)
     _clear_previous(out_dir)
     os.makedirs(out_dir, exist_ok=True)
     targets = plan_clips(minutes, seed)
     tasks = [(out_dir, int(seed), i, d) for i, d in enumerate(targets)]
     real_files = speech_files(real_speech) if real_speech else []
-    groups = [(group, copy) for copy in range(int(real_copies) if real_files else 0)
+    groups = [(group, copy) for copy in range(int(real_copies))
               for group in plan_real(real_files, seed, copy=copy)]
     for i, (group, copy) in enumerate(groups):
         tasks.append((out_dir, int(seed), i, (group, copy)))
