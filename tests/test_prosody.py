@@ -35,21 +35,23 @@ RATE = 16000
 SHARED = os.path.join(os.path.dirname(__file__), '..', '..', 'shared', 'data')
 
 
-def syllables(times, accented, rate=RATE, length=0.16):
+def syllables(times, accented, rate=RATE, length=0.16, gain=2.5, semitones=4.0, stretch=1.6,
+              f0=140.0, harmonics=5):
     """
-    Voiced 'syllables' (5-harmonic tones in raised-cosine envelopes) starting at ``times``.
+    Voiced 'syllables' (harmonic tones in raised-cosine envelopes) starting at ``times``.
 
-    Accented ones are 8 dB louder, 4 semitones higher and 60 % longer.
+    Accented ones are ``gain`` louder (2.5: 8 dB), ``semitones`` higher and ``stretch`` longer.
     """
     duration = max(times) + 1.0
     t = np.arange(int(duration * rate)) / rate
     x = np.zeros_like(t)
     for start, accent in zip(times, accented):
-        n = length * (1.6 if accent else 1.0)
-        f0 = 140.0 * (2 ** (4 / 12) if accent else 1.0)
+        n = length * (stretch if accent else 1.0)
+        pitch = f0 * (2 ** (semitones / 12) if accent else 1.0)
         inside = (t >= start) & (t < start + n)
-        env = np.sin(np.pi * (t[inside] - start) / n) ** 2 * (2.5 if accent else 1.0)
-        x[inside] += env * sum(np.sin(2 * np.pi * k * f0 * t[inside]) / k for k in range(1, 6))
+        env = np.sin(np.pi * (t[inside] - start) / n) ** 2 * (gain if accent else 1.0)
+        x[inside] += env * sum(np.sin(2 * np.pi * k * pitch * t[inside]) / k
+                               for k in range(1, harmonics + 1))
     return audio_io.normalize_loudness(0.1 * x, rate)
 
 
@@ -71,6 +73,33 @@ def test_nuclei_onsets_and_prominence_on_synthetic_syllables():
     assert len(heard.intervals) == 1
     start, end = heard.intervals[0]
     assert abs(start - times[0]) < 0.05 and abs(end - (times[-1] + 0.16)) < 0.1
+
+
+def test_emphasis_is_loudness_and_length_not_pitch():
+    times = 0.5 + 0.3 * np.arange(12)
+    accented = [i % 3 == 1 for i in range(12)]
+    marked = {i for i, a in enumerate(accented) if a}
+
+    def found(nuclei):
+        return {int(np.argmin(np.abs(times - n.onset))) for n in nuclei}
+
+    # 200 and 252 Hz with their octaves: one harmonic each in the 300-3000 Hz band, equally loud
+    flat, by_pitch = (prosody.analyse(syllables(times, accented, gain=1.0, stretch=1.0,
+                                                semitones=st, f0=200.0, harmonics=2), RATE)
+                      for st in (0.0, 4.0))
+    assert len(flat.nuclei) == len(by_pitch.nuclei) == 12
+    assert found(by_pitch.prominent) == marked
+    change = [a.emphasis - b.emphasis for a, b in zip(by_pitch.nuclei, flat.nuclei)]
+    assert np.abs(change).max() < 0.2                     # the model's MFCC cannot hear pitch
+    by_weight = prosody.analyse(syllables(times, accented, semitones=0.0), RATE)
+    assert found(by_weight.emphatic) == marked
+    x = syllables(times, accented, semitones=0.0)
+    n = int(len(x) * frames.FPS / RATE)
+    beats = [[b[0] for b in motion.perform(x, RATE, n, motion.STYLES['calm'], 1.0,
+                                           np.random.default_rng(seed)).beats]
+             for seed in (3, 4)]
+    assert beats[0] == beats[1] and beats[0]               # which syllables: the audio's call
+    assert {int(np.argmin(np.abs(times - b))) for b in beats[0]} <= marked
 
 
 def test_silence_noise_and_bad_shapes_hear_nothing():

@@ -27,7 +27,7 @@ speech's own timing. All numbers below are module constants and go into dataset.
   fingers bend by one curl angle (skeleton.hand_pose).
 * Hearing: everything is timed from the audio alone (gesture_node.data.synth.prosody), so any
   recording in any voice or language can be performed: speech activity, syllable nuclei
-  and their prominence, pitch accents.
+  their prominence and emphasis, pitch accents.
 * Rest in silence: an activation eases in over ``PREPARE_S`` before each phrase of speech
   activity and out over ``RELEASE_S`` after it (smoothstep), and multiplies every
   speech-driven motion, so the body is back at rest at most 0.45 s after speech stops. Idle
@@ -37,11 +37,12 @@ speech's own timing. All numbers below are module constants and go into dataset.
   flexion, internal rotation, supination) whose height is drawn from the style; the idle hand
   of one-handed styles holds lower. While speaking the hold drifts (smoothed noise of
   ``DRIFT_DEG`` over ``DRIFT_SIGMA_S``), slow enough that its pauses do not blur the rhythm.
-* Beats: on prominent syllables, at most one per ``min_gap`` and with the style's
-  probability, in Kendon's phases (:func:`beat_keyframes`): preparation, stroke onto an apex
-  just before the syllable's onset, retraction; minimum-jerk movement between keyframes that
+* Beats: on emphatic syllables (prosody's emphasis: loudness and length, not pitch, which the
+  model's MFCC input hardly carries), each at least ``min_gap`` after the last, in Kendon's
+  phases (:func:`beat_keyframes`): preparation, stroke onto an apex just before the syllable's
+  onset, retraction; minimum-jerk movement between keyframes that
   all sit on syllable onsets, so the arm's moments of rest fall on the rhythm of the speech.
-  Amplitude follows loudness and prominence; the hand(s) follow the style's handedness;
+  Amplitude follows loudness and emphasis; the hand(s) follow the style's handedness;
   hands open during the stroke and relax (skeleton's 15 degree curl) otherwise.
 * Head: nods (pitch down and back, 6 degrees x strength) on pitch accents, i.e. local maxima of
   the f0 contour of an autocorrelation pitch tracker more than 2 semitones above the clip's
@@ -64,7 +65,7 @@ from gesture_node.data.synth import visemes
 
 PREPARE_S = 0.4           # activation rises over this before speech
 RELEASE_S = 0.45          # ... and falls to rest over this after speech
-APEX_LEAD_S = (0.03, 0.07)  # stroke apex this long before the prominent syllable's onset
+APEX_LEAD_S = (0.03, 0.07)  # stroke apex this long before the emphatic syllable's onset
 STROKE_S = (0.12, 0.5)     # stroke duration range (top to apex)
 PREPARE_MAX_S = 0.9        # longest preparation (rest to top)
 RETRACT_MAX_S = 1.2        # longest retraction (apex to hold)
@@ -89,7 +90,6 @@ class Style:
     """How a speaker gestures: beat rate and size, handedness, head activity, blinking."""
 
     name: str
-    beat_prob: float      # chance that a stressed vowel gets a beat
     amplitude: float      # stroke size (1 = STROKE_DEG at the elbow)
     min_gap: float        # seconds between beats
     hold: tuple           # gesture-space height range per phrase (0 rest .. 1 high)
@@ -102,13 +102,12 @@ class Style:
 
 
 STYLES = {
-    'calm': Style('calm', 0.5, 0.6, 0.55, (0.3, 0.6), 0.15, 'right', 0.6, 0.8, 0.7, 13.0),
-    'energetic': Style('energetic', 0.9, 1.2, 0.3, (0.6, 1.0), 0.45, 'right', 0.5, 1.0, 1.2,
-                       17.0),
-    'right_handed': Style('right_handed', 0.75, 0.9, 0.4, (0.4, 0.9), 0.08, 'right', 0.92, 0.35,
-                          1.0, 15.0),
-    'left_handed': Style('left_handed', 0.75, 0.9, 0.4, (0.4, 0.9), 0.08, 'left', 0.92, 0.35,
-                         1.0, 15.0),
+    'calm': Style('calm', 0.6, 0.55, (0.3, 0.6), 0.15, 'right', 0.6, 0.8, 0.7, 13.0),
+    'energetic': Style('energetic', 1.2, 0.3, (0.6, 1.0), 0.45, 'right', 0.5, 1.0, 1.2, 17.0),
+    'right_handed': Style('right_handed', 0.9, 0.4, (0.4, 0.9), 0.08, 'right', 0.92, 0.35, 1.0,
+                          15.0),
+    'left_handed': Style('left_handed', 0.9, 0.4, (0.4, 0.9), 0.08, 'left', 0.92, 0.35, 1.0,
+                         15.0),
 }
 
 SIDES = {'left': 1.0, 'right': -1.0}     # sign of y for each side
@@ -120,19 +119,20 @@ def rules():
         'kind': 'procedural teacher (rules), not ground truth; timing from the audio alone',
         'hearing': 'gesture_node.data.synth.prosody: speech activity, syllable nuclei (de Jong & '
                    'Wempe 2009 style intensity peaks, voiced), prominence = z(f0) + z(level) '
-                   '+ 0.5 z(length), pitch accents',
+                   '+ 0.5 z(length), emphasis = z(level) + 0.5 z(length), pitch accents',
         'skeleton': 'gesture_node.skeleton rest pose x body size 0.92..1.08; joint angles + '
                     'forward kinematics, exact bone lengths; hands by skeleton.hand_pose',
         'rest': f'speech activity merged across pauses < {prosody.MERGE_GAP_S} s; activation '
                 f'eases in {PREPARE_S} s before and out {RELEASE_S} s after speech '
                 '(smoothstep); idle sway < 1 deg and breathing 0.2-0.3 Hz continue in silence',
-        'beats': 'on prominent syllables, at most one per style min_gap; preparation, stroke '
+        'beats': 'on every emphatic syllable at least style min_gap after the last (emphasis, '
+                 'no pitch: the model hears MFCC); preparation, stroke '
                  f'({STROKE_S[0]}-{STROKE_S[1]} s) onto an apex {APEX_LEAD_S[0]}-'
                  f'{APEX_LEAD_S[1]} s before the syllable onset, retraction ending on a '
                  'syllable 0.3-0.9 s later; every phase boundary on a syllable onset; '
                  'minimum-jerk phases; elbow lift '
                  f'{PREPARE_DEG} deg / stroke {STROKE_DEG} deg x amplitude; amplitude from '
-                 'loudness and prominence; hands open on strokes',
+                 'loudness and emphasis; hands open on strokes',
         'drift': f'hold drift {DRIFT_DEG} deg (flex, abduct, elbow, supinate), smoothed over '
                  f'{DRIFT_SIGMA_S} s',
         'head': f'nods {NOD_DEG} deg x strength on pitch accents (f0 local maxima > '
@@ -212,7 +212,7 @@ def perform(audio, rate, n_frames, style, body_scale, rng, phonemes=None, fps=fr
         return (phrase_h.T @ values) / total[:, None] * h[:, None]
 
     onsets = np.array(sorted(n.onset for n in heard.nuclei))
-    beats = _choose_beats(heard.prominent, loud, t, style, rng)
+    beats = _choose_beats(heard.emphatic, loud, t, style, rng)
     arms = {side: _arm_angles(side, t, h, per_phrase, intervals, beats, onsets, style, rng)
             for side in SIDES}
     head = _head_angles(t, h, per_phrase, intervals, heard.accents, style, rng)
@@ -226,14 +226,20 @@ def perform(audio, rate, n_frames, style, body_scale, rng, phonemes=None, fps=fr
                        [n.onset for n in heard.prominent])
 
 
-def _choose_beats(prominent, loudness, t, style, rng):
-    """Pick beats among prominent syllables; return [(onset, apex, amplitude, sides)]."""
+def _choose_beats(emphatic, loudness, t, style, rng):
+    """
+    Put a beat on each emphatic syllable ``style.min_gap`` or more after the last beat.
+
+    Which syllables beat is a function of the audio alone (no coin flip), so that a student
+    can learn it; the rng draws only amplitude jitter and hands. Return
+    [(onset, apex, amplitude, sides)].
+    """
     beats, last = [], -np.inf
-    for nucleus in prominent:
-        if nucleus.onset - last < style.min_gap or rng.random() >= style.beat_prob:
+    for nucleus in emphatic:
+        if nucleus.onset - last < style.min_gap:
             continue
         loud = float(np.interp(nucleus.peak, t, loudness))
-        accent = float(np.clip(0.75 + 0.25 * nucleus.prominence, 0.75, 1.25))
+        accent = float(np.clip(0.75 + 0.25 * nucleus.emphasis, 0.75, 1.25))
         amplitude = (style.amplitude * float(np.clip(loud, 0.3, 1.0)) * accent
                      * rng.uniform(0.85, 1.15))
         if rng.random() < style.both_hands:
@@ -264,7 +270,7 @@ def beat_keyframes(beats, onsets):
     Keyframes [(time s, lift, strike, beat index)] of the beats, every one on a syllable onset.
 
     A beat is preparation (from the hold to the lifted top), stroke (down onto the apex,
-    0.12-0.4 s, ending on the prominent syllable's onset) and retraction (back to the hold,
+    0.12-0.4 s, ending on the emphatic syllable's onset) and retraction (back to the hold,
     ending on a syllable 0.3-0.9 s after the apex). The preparation's start and the top are
     put on the syllable onsets before the apex, so that the arms' moments of rest fall on the
     rhythm of the speech. When the next beat comes before the retraction ends, the arms go

@@ -36,6 +36,11 @@ can become a training clip. All times are seconds on the audio's own time line.
   nucleus's length (time between the dips around it); prominence = z_f0 + z_level +
   0.5 z_length. A nucleus is *prominent* when it scores above ``PROMINENT_Z`` and above both
   neighbours within 0.3 s (accents do not come on adjacent syllables).
+* Emphasis: the same score without the pitch, z_level + 0.5 z_length, with the level taken
+  over the speech of the ±1 s neighbourhood only (a syllable next to a pause is not loud for
+  that), and *emphatic* nuclei by the same rule. The arms beat on these: the gesture model
+  hears MFCC, which carry loudness and length but hardly any pitch, so a teacher that timed
+  its strokes by pitch would follow something its student cannot hear.
 * Pitch: an autocorrelation tracker (Boersma 1993), voiced where the normalised correlation
   exceeds 0.5 and the level is within 35 dB of the loudest frame; pitch accents are f0
   maxima more than ``ACCENT_SEMITONES`` over the median.
@@ -78,6 +83,8 @@ class Nucleus:
     length: float         # s, between the dips around the peak
     prominence: float     # z_f0 + z_level + 0.5 z_length
     prominent: bool
+    emphasis: float       # z_level + 0.5 z_length (no pitch)
+    emphatic: bool
 
 
 @dataclass
@@ -95,6 +102,11 @@ class Prosody:
     def prominent(self):
         """Return the prominent nuclei."""
         return [n for n in self.nuclei if n.prominent]
+
+    @property
+    def emphatic(self):
+        """Return the emphatic nuclei (loud and long, whatever their pitch)."""
+        return [n for n in self.nuclei if n.emphatic]
 
 
 def loudness_envelope(audio, rate, n_frames, fps=frames.FPS):
@@ -247,20 +259,31 @@ def nuclei(level, f0, voiced, intervals, audio_16k, hop_s=HOP_S):
         onset = starts[-1] if starts.size else first + int(np.argmax(flux[first:peak + 1]))
         near = st[max(0, peak - 5):peak + 6]
         pitch = np.nanmax(near) if np.isfinite(near).any() else np.nan
-        context = level[max(0, peak - 100):peak + 101]
+        around = slice(max(0, peak - 100), peak + 101)
+        context, speech = level[around], level[around][inside[around]]
         found.append((peak * hop_s, onset * hop_s, level[peak], pitch,
-                      (right - left) * hop_s, level[peak] - context.mean()))
+                      (right - left) * hop_s, level[peak] - context.mean(),
+                      level[peak] - speech.mean()))
     if not found:
         return []
-    peak_s, onset_s, level_db, pitch, length, relative = (np.array(c) for c in zip(*found))
-    score = _zscore(pitch) + _zscore(relative) + 0.5 * _zscore(np.minimum(length, 0.5))
+    peak_s, onset_s, level_db, pitch, length, relative, over_speech = (
+        np.array(c) for c in zip(*found))
+    length_z = 0.5 * _zscore(np.minimum(length, 0.5))
+    score = _zscore(pitch) + _zscore(relative) + length_z
+    emphasis = _zscore(over_speech) + length_z
     out = []
     for i in range(len(found)):
         near = [j for j in range(len(found)) if j != i and abs(peak_s[j] - peak_s[i]) < 0.3]
-        prominent = score[i] > PROMINENT_Z and all(score[i] > score[j] for j in near)
         out.append(Nucleus(float(peak_s[i]), float(onset_s[i]), float(level_db[i]),
-                           float(pitch[i]), float(length[i]), float(score[i]), prominent))
+                           float(pitch[i]), float(length[i]), float(score[i]),
+                           _stands_out(score, i, near), float(emphasis[i]),
+                           _stands_out(emphasis, i, near)))
     return out
+
+
+def _stands_out(score, i, near):
+    """Tell whether nucleus ``i`` scores above PROMINENT_Z and above its ``near`` neighbours."""
+    return bool(score[i] > PROMINENT_Z and all(score[i] > score[j] for j in near))
 
 
 def analyse(audio, rate):
