@@ -91,9 +91,8 @@ def test_emphasis_is_loudness_and_length_not_pitch():
     assert found(by_pitch.prominent) == marked
     change = [a.emphasis - b.emphasis for a, b in zip(by_pitch.nuclei, flat.nuclei)]
     assert np.abs(change).max() < 0.2                     # the model's MFCC cannot hear pitch
-    by_weight = prosody.analyse(syllables(times, accented, semitones=0.0), RATE)
-    assert found(by_weight.emphatic) == marked
     x = syllables(times, accented, semitones=0.0)
+    assert found(prosody.analyse(x, RATE).emphatic) == marked
     n = int(len(x) * frames.FPS / RATE)
     beats = [[b[0] for b in motion.perform(x, RATE, n, motion.STYLES['calm'], 1.0,
                                            np.random.default_rng(seed)).beats]

@@ -40,8 +40,8 @@ speech's own timing. All numbers below are module constants and go into dataset.
 * Beats: on emphatic syllables (prosody's emphasis: loudness and length, not pitch, which the
   model's MFCC input hardly carries), each at least ``min_gap`` after the last, in Kendon's
   phases (:func:`beat_keyframes`): preparation, stroke onto an apex just before the syllable's
-  onset, retraction; minimum-jerk movement between keyframes that
-  all sit on syllable onsets, so the arm's moments of rest fall on the rhythm of the speech.
+  onset, retraction; minimum-jerk movement between keyframes that all sit on syllable onsets,
+  so the arm's moments of rest fall on the rhythm of the speech.
   Amplitude follows loudness and emphasis; the hand(s) follow the style's handedness;
   hands open during the stroke and relax (skeleton's 15 degree curl) otherwise.
 * Head: nods (pitch down and back, 6 degrees x strength) on pitch accents, i.e. local maxima of
