@@ -27,3 +27,7 @@
     wait_for_subscribers: 1  # 0: start at once
     wait_for_subscribers_timeout_s: 10.0
     frame_id: audio
+    # Rows: mfcc (28 columns), mfcc+prosody (+ the 4 prosody channels), or auto = what the
+    # bundled scheduled model (models/default.onnx) reads. ros2 launch / gesture run set it
+    # from the card of the model they give the gesture node.
+    features: auto

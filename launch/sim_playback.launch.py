@@ -52,7 +52,7 @@ def nodes(launch):
     return [
         launch.node('audio_player', **source, play_audio=launch.flag('play_audio'),
                     rate=launch.number('rate'), publish_clock=launch.sim_time,
-                    use_sim_time=False),
+                    use_sim_time=False, features=launch.player_features(launch.arg('model'))),
         launch.node('gesture', mode='scheduled', model=launch.arg('model')),
         launch.node('retarget', joint_map=robot),
         launch.node('sim_robot', joint_map=robot),

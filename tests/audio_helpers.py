@@ -33,6 +33,7 @@ import numpy as np
 import pytest
 
 from gesture_node.audio import features
+from gesture_node.audio import io as audio_io
 from gesture_node.audio.io import load_audio, write_wav
 from shared_folder import SHARED_DATA
 
@@ -40,6 +41,26 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED_SPEECH = SHARED_DATA / 'speech' / 'lj'
 SPEECH_CLIP = 'LJ001-0174.wav'      # 3.4 s of read English speech, 16 kHz mono
 TTS_TEXT = 'The robot raises both hands, then it points at the door and nods twice.'
+
+
+def syllables(times, accented, rate=16000, length=0.16, gain=2.5, semitones=4.0, stretch=1.6,
+              f0=140.0, harmonics=5):
+    """
+    Voiced 'syllables' (harmonic tones in raised-cosine envelopes) starting at ``times``.
+
+    Accented ones are ``gain`` louder (2.5: 8 dB), ``semitones`` higher and ``stretch`` longer.
+    """
+    duration = max(times) + 1.0
+    t = np.arange(int(duration * rate)) / rate
+    x = np.zeros_like(t)
+    for start, accent in zip(times, accented):
+        n = length * (stretch if accent else 1.0)
+        pitch = f0 * (2 ** (semitones / 12) if accent else 1.0)
+        inside = (t >= start) & (t < start + n)
+        env = np.sin(np.pi * (t[inside] - start) / n) ** 2 * (gain if accent else 1.0)
+        x[inside] += env * sum(np.sin(2 * np.pi * k * pitch * t[inside]) / k
+                               for k in range(1, harmonics + 1))
+    return audio_io.normalize_loudness(0.1 * x, rate)
 
 
 def speech_wav(folder):

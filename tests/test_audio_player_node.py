@@ -39,6 +39,7 @@ from audio_helpers import best_alignment, private_pulseaudio, speech_wav
 from conftest import rclpy_context
 from gesture_node.audio import bags
 from gesture_node.audio import features
+from gesture_node.audio import front_end
 from gesture_node.audio.capture import LiveCapture
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
@@ -87,7 +88,7 @@ class Listener:
     def blocks(self):
         """Return [(arrival, rows, first-row stamp)] of audio/mfcc so far."""
         with self._lock:
-            return [(at, *messages.image_to_mfcc(m, 28)) for at, m in self.mfcc]
+            return [(at, *messages.image_to_mfcc(m)) for at, m in self.mfcc]
 
     def rows(self):
         """Return all rows received, in order."""
@@ -136,11 +137,23 @@ def test_file_and_wave_bags_replay_into_the_wav_frames(ros_context, speech, spee
     """Every wave bag made from the WAV publishes the WAV's MFCC frames (to 1e-5)."""
     path, reference = speech
     where = {'file': str(path)} if source == 'file' else {'bag': str(speech_bags[source])}
-    listener, node, status = play(ros_context, rate=4.0, **where)
+    listener, node, status = play(ros_context, rate=4.0, features='mfcc', **where)
     rows = listener.rows()
     assert rows.shape == reference.shape
     assert np.max(np.abs(rows - reference)) <= 1e-5
     assert status.level == b'\x00' and values(status)['finished'] == 'true'
+
+
+@pytest.mark.parametrize('choice', ['mfcc', 'mfcc+prosody'])
+def test_features_are_the_rows_the_model_reads(ros_context, speech, choice):
+    """``features``: the 28 MFCC columns, or with the prosody channels the front end's 32."""
+    path, reference = speech
+    listener, _, _ = play(ros_context, rate=4.0, file=str(path), features=choice)
+    rows = listener.rows()
+    if choice == 'mfcc+prosody':
+        reference = front_end.FrontEnd(prosody=True).compute(load_audio(path)[0])
+    assert rows.shape == reference.shape == (len(reference), 28 + 4 * (choice != 'mfcc'))
+    assert np.max(np.abs(rows - reference)) <= 1e-5
 
 
 def test_mp3_bag_replays_into_nearly_the_same_frames(ros_context, speech, speech_bags):

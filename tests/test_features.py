@@ -267,8 +267,13 @@ def test_normalizer_stats_roundtrip_and_floor():
 
 
 def test_normalizer_bad_input():
-    with pytest.raises(GestureError, match=r'expected \(28,\)'):
+    with pytest.raises(GestureError, match=r'D >= 28'):
         FeatureNormalizer(np.zeros(27), np.ones(27))
+    with pytest.raises(GestureError, match=r'of one shape'):
+        FeatureNormalizer(np.zeros(32), np.ones(28))
+    wide = FeatureNormalizer(np.zeros(32), np.ones(32))     # MFCC + the prosody channels
+    with pytest.raises(GestureError, match=r'expected \(T, 32\)'):
+        wide.apply(np.zeros((3, 28)))
     with pytest.raises(GestureError, match='NaN'):
         FeatureNormalizer(np.full(28, np.nan), np.ones(28))
     with pytest.raises(GestureError, match='"mean" and "std"'):
@@ -277,7 +282,9 @@ def test_normalizer_bad_input():
         FeatureNormalizer.from_dict({'mean': ['a'] * 28, 'std': [1.0] * 28})
     with pytest.raises(GestureError, match='zero frames'):
         compute_stats([])
-    with pytest.raises(GestureError, match=r'expected \(T, 28\)'):
+    with pytest.raises(GestureError, match=r'D >= 28'):
         compute_stats([np.zeros((4, 14))])
+    with pytest.raises(GestureError, match=r'expected \(T, 28\)'):
+        compute_stats([np.zeros((4, 28)), np.zeros((4, 32))])
     with pytest.raises(GestureError, match=r'expected \(T, 28\)'):
         FeatureNormalizer(np.zeros(28), np.ones(28)).apply(np.zeros(28))

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The audio teacher's hearing (synth.prosody) and its beats, on synthetic and real speech."""
+"""The audio teacher's hearing (audio.prosody) and its beats, on synthetic and real speech."""
 
 import glob
 import os
@@ -21,11 +21,12 @@ import re
 import numpy as np
 import pytest
 
+from audio_helpers import syllables
 from gesture_node import frames, skeleton
 from gesture_node.audio import analysis
 from gesture_node.audio import io as audio_io
+from gesture_node.audio import prosody
 from gesture_node.data.synth import motion
-from gesture_node.data.synth import prosody
 from gesture_node.data.synth import speech
 from gesture_node.data.synth import texts
 from gesture_node.data.synth import visemes
@@ -33,26 +34,6 @@ from gesture_node.evaluate import metrics
 
 RATE = 16000
 SHARED = os.path.join(os.path.dirname(__file__), '..', '..', 'shared', 'data')
-
-
-def syllables(times, accented, rate=RATE, length=0.16, gain=2.5, semitones=4.0, stretch=1.6,
-              f0=140.0, harmonics=5):
-    """
-    Voiced 'syllables' (harmonic tones in raised-cosine envelopes) starting at ``times``.
-
-    Accented ones are ``gain`` louder (2.5: 8 dB), ``semitones`` higher and ``stretch`` longer.
-    """
-    duration = max(times) + 1.0
-    t = np.arange(int(duration * rate)) / rate
-    x = np.zeros_like(t)
-    for start, accent in zip(times, accented):
-        n = length * (stretch if accent else 1.0)
-        pitch = f0 * (2 ** (semitones / 12) if accent else 1.0)
-        inside = (t >= start) & (t < start + n)
-        env = np.sin(np.pi * (t[inside] - start) / n) ** 2 * (gain if accent else 1.0)
-        x[inside] += env * sum(np.sin(2 * np.pi * k * pitch * t[inside]) / k
-                               for k in range(1, harmonics + 1))
-    return audio_io.normalize_loudness(0.1 * x, rate)
 
 
 def regular_speech():

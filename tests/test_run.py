@@ -119,6 +119,21 @@ def test_live_sources_compute_the_deltas_of_the_gesture_model(tmp_path):
     assert params['microphone']['deltas'] == 'centered'
 
 
+def test_the_player_computes_the_features_of_the_gesture_model(tmp_path):
+    from model_fixtures import make_model, tiny_config
+    _, params = run.prepare(parse('sim'))
+    assert params['audio_player']['features'] == 'auto'      # the bundled scheduled model's
+    wide = make_model(tmp_path, 'prosody', tiny_config(prosody=True))
+    _, params = run.prepare(parse('sim', '--set', f'gesture.model={wide}'))
+    assert params['audio_player']['features'] == 'mfcc+prosody'
+    narrow = make_model(tmp_path, 'mfcc')
+    _, params = run.prepare(parse('sim', '--set', f'gesture.model={narrow}'))
+    assert params['audio_player']['features'] == 'mfcc'
+    _, params = run.prepare(parse('sim', '--set', f'gesture.model={wide}', '--set',
+                                  'audio_player.features=mfcc'))   # --set has the last word
+    assert params['audio_player']['features'] == 'mfcc'
+
+
 def test_set_values_are_typed_by_yaml_then_by_the_parameter():
     _, params = run.prepare(parse(
         'sim', '--set', 'gesture.lookahead_ms=200', '--set', 'gesture.threads=2',

@@ -33,10 +33,10 @@ import pytest
 import soundfile
 
 from gesture_node import frames, skeleton
+from gesture_node.audio import prosody
 from gesture_node.data import clips
 from gesture_node.data.synth import corpus
 from gesture_node.data.synth import motion
-from gesture_node.data.synth import prosody
 from gesture_node.data.synth import room
 from gesture_node.data.synth import speech
 from gesture_node.data.synth import texts

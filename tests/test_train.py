@@ -37,6 +37,7 @@ from gesture_node.errors import GestureError  # noqa: E402
 from gesture_node.model import baselines  # noqa: E402
 from gesture_node.model import export  # noqa: E402
 from gesture_node.model import runtime  # noqa: E402
+from gesture_node.model import unet  # noqa: E402
 from gesture_node.train import batches  # noqa: E402
 from gesture_node.train import checkpoints  # noqa: E402
 from gesture_node.train import cli  # noqa: E402
@@ -438,6 +439,40 @@ def test_live_model_distilled_from_an_offline_model(toy_data, tmp_path):
     with pytest.raises(GestureError, match="data.teacher_model 'no-such.onnx': no such model"):
         batches.prepare_data([toy_data], train_config.load_config(
             tiny_config(tmp_path, data={'teacher_model': 'no-such.onnx'})))
+
+
+def test_prosody_model_fine_tuned_from_an_mfcc_model(toy_data, tmp_path):
+    """model.prosody: the 28-column model is widened with zero weights, then trained on 32."""
+    base = str(tmp_path / 'base')
+    trainer.train(toy_data, base, config=tiny_config(tmp_path, method='paper'), progress=False)
+    mfcc_path = str(tmp_path / 'mfcc.onnx')
+    cli.export_run(base, mfcc_path)
+    generator = export.load_generator_from_onnx(mfcc_path).eval()
+    wide = unet.with_prosody(generator).eval()
+    x = torch.randn(2, 28, 64)
+    with torch.no_grad():
+        for a, b in zip(generator(x), wide(torch.cat([x, torch.randn(2, 4, 64)], dim=1))):
+            torch.testing.assert_close(b, a, atol=1e-4, rtol=1e-4)
+    with pytest.raises(GestureError, match='already reads the prosody'):
+        unet.with_prosody(wide)
+
+    for init in (mfcc_path, base):
+        run = str(tmp_path / f'prosody_{os.path.basename(init)}')
+        result = trainer.train(toy_data, run, init_model=init, progress=False,
+                               config=tiny_config(tmp_path, method='regression',
+                                                  model={'prosody': True}))
+        assert result['iteration'] == 3 and np.isfinite(result['losses']['total'])
+        stats = batches.stats_from_json(checkpoints.load_checkpoint(
+            os.path.join(run, 'checkpoints', 'last.pt'))['stats'])
+        assert stats['mfcc']['mean'].shape == (32,)
+        card = cli.export_run(run, str(tmp_path / 'prosody.onnx'))
+        assert card['features']['feature_dim'] == 32 and card['model_config']['prosody']
+        model = runtime.GestureModel.load(str(tmp_path / 'prosody.onnx'))
+        speech = clips.load_clip(clips.clip_paths(toy_data)[0]).audio
+        assert model.generate(model.features(speech)).body.shape[0] > 0
+    with pytest.raises(GestureError, match='set model.prosody: true'):
+        trainer.train(toy_data, str(tmp_path / 'x'), init_model=str(tmp_path / 'prosody.onnx'),
+                      config=tiny_config(tmp_path, method='regression'), progress=False)
 
 
 # -- bad input --------------------------------------------------------------------------------

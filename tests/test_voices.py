@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 import soundfile
 
+from gesture_node.audio import prosody
 from gesture_node.data import clips
 from gesture_node.data.synth import corpus
-from gesture_node.data.synth import prosody
 from gesture_node.data.synth import speech
 from gesture_node.data.synth import voices
 from gesture_node.errors import GestureError

@@ -13,6 +13,8 @@ model:                      # U-Net generator and discriminator channel widths (
   out_kernel: 1
   lookahead: -1             # -1: the paper's symmetric U-Net; 0..3: a live model that sees only
                             # this many frames of future input (config/train/live.yaml)
+  prosody: false            # true: the network also reads the 4 prosody channels (syllable
+                            # onsets, emphasis, speech; gesture_node.audio.prosody_features)
 
 lstm:                       # method lstm only: one LSTM + linear layer per modality
   hidden: 200

@@ -287,26 +287,30 @@ class StreamingMFCC:
 
 
 class FeatureNormalizer:
-    """Per-column standardisation (x - mean) / std of (T, 28) features; std floored at 1e-3."""
+    """
+    Per-column standardisation (x - mean) / std of (T, D) features; std floored at 1e-3.
+
+    D is 28 (MFCC) or, for a model that also reads the prosody channels, 32.
+    """
 
     def __init__(self, mean, std):
-        """Hold ``mean`` and ``std``, each of shape (28,)."""
+        """Hold ``mean`` and ``std``, each of shape (D,)."""
         mean = np.asarray(mean, dtype=np.float64)
         std = np.asarray(std, dtype=np.float64)
+        if mean.ndim != 1 or mean.size < FEATURE_DIM or std.shape != mean.shape:
+            raise GestureError(f'feature normaliser: mean and std must be of one shape '
+                               f'(D,), D >= {FEATURE_DIM}; got {mean.shape} and {std.shape}')
         for name, v in (('mean', mean), ('std', std)):
-            if v.shape != (FEATURE_DIM,):
-                raise GestureError(f'feature normaliser: {name} has shape {v.shape}, '
-                                   f'expected ({FEATURE_DIM},)')
             if not np.all(np.isfinite(v)):
                 raise GestureError(f'feature normaliser: {name} has NaN or inf values')
         self.mean = mean.astype(np.float32)
         self.std = np.maximum(std, STD_FLOOR).astype(np.float32)
 
     def apply(self, x):
-        """Normalise (T, 28) features; return float32."""
+        """Normalise (T, D) features; return float32."""
         x = np.asarray(x, dtype=np.float32)
-        if x.ndim != 2 or x.shape[1] != FEATURE_DIM:
-            raise GestureError(f'features have shape {x.shape}, expected (T, {FEATURE_DIM})')
+        if x.ndim != 2 or x.shape[1] != len(self.mean):
+            raise GestureError(f'features have shape {x.shape}, expected (T, {len(self.mean)})')
         return (x - self.mean) / self.std
 
     def to_dict(self):
@@ -326,12 +330,13 @@ class FeatureNormalizer:
 
 
 def compute_stats(feature_arrays):
-    """Return a FeatureNormalizer with the mean and std over all rows of (T, 28) arrays."""
+    """Return a FeatureNormalizer with the mean and std over all rows of (T, D) arrays."""
     arrays = [np.asarray(a, dtype=np.float64) for a in feature_arrays]
+    dim = arrays[0].shape[-1] if arrays and arrays[0].ndim == 2 else FEATURE_DIM
     for i, a in enumerate(arrays):
-        if a.ndim != 2 or a.shape[1] != FEATURE_DIM:
+        if a.ndim != 2 or a.shape[1] != dim:
             raise GestureError(f'feature array {i} has shape {a.shape}, '
-                               f'expected (T, {FEATURE_DIM})')
+                               f'expected (T, {dim})')
     rows = sum(a.shape[0] for a in arrays)
     if rows == 0:
         raise GestureError('cannot compute feature statistics from zero frames')

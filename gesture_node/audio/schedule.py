@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gesture_node.audio import features
+from gesture_node.audio.front_end import FrontEnd
 from gesture_node.audio.io import load_audio
 from gesture_node.audio.io import normalize_loudness
 from gesture_node.audio.io import resample
@@ -86,9 +87,11 @@ class ScheduledFeed:
     """
     Audio known ahead -> MFCC blocks stamped with audio time, released ``lead_s`` early.
 
-    The MFCC is computed once (offline, loudness-normalised: the same rows ``load_audio`` +
-    ``features.mfcc`` give). With ``start(t)``, audio time 0 is clock time t and the audio
-    clock runs at ``rate`` times the node clock: ``audio_clock(now) = t + (now - t) * rate``.
+    The rows are computed once (offline, loudness-normalised: the same rows ``load_audio`` +
+    the model's front end give: plain MFCC, or MFCC + prosody channels for a model that reads
+    them, :mod:`gesture_node.audio.front_end`). With ``start(t)``, audio time 0 is clock time
+    t and the audio clock runs at ``rate`` times the node clock:
+    ``audio_clock(now) = t + (now - t) * rate``.
     Row k has stamp ``t + c_k / 16000``; ``due(now)`` returns the rows whose stamp is at most
     ``audio_clock(now) + lead_s`` that were not returned before, as blocks of at most
     ``max_block`` rows. With ``loop`` the source repeats every ``period`` seconds: c_K / 16000
@@ -96,8 +99,8 @@ class ScheduledFeed:
     spacing stays 1/15 s across the seam.
     """
 
-    def __init__(self, audio, rate=1.0, loop=False, lead_s=0.5, max_block=15):
-        """Compute the features of 16 kHz mono ``audio``."""
+    def __init__(self, audio, rate=1.0, loop=False, lead_s=0.5, max_block=15, front_end=None):
+        """Compute the features of 16 kHz mono ``audio`` (``front_end``: plain MFCC if None)."""
         audio = np.asarray(audio, np.float32).reshape(-1)
         if audio.size == 0:
             raise GestureError('audio source: no samples')
@@ -106,7 +109,8 @@ class ScheduledFeed:
         if not 0.0 <= lead_s <= 60.0:
             raise GestureError(f'lead_s must be in [0, 60] s, got {lead_s!r}')
         self.audio = audio
-        self.rows = features.mfcc(normalize_loudness(audio, SAMPLE_RATE))
+        self.front_end = front_end or FrontEnd()
+        self.rows = self.front_end.compute(normalize_loudness(audio, SAMPLE_RATE))
         self.count = len(self.rows)
         if self.count == 0:
             raise GestureError('audio source: shorter than one MFCC frame')

@@ -65,7 +65,7 @@ def bench_mfcc(seconds):
 def bench_generators(model_path, generator, seconds):
     """Offline generator speed: onnxruntime vs torch eager on the same weights."""
     model = runtime.GestureModel.load(model_path, threads=1)
-    mfcc = features.mfcc(speech_like_signal(seconds))
+    mfcc = model.features(speech_like_signal(seconds))
     normalised = model.input_normalizer.apply(mfcc).astype(np.float32)
     ort_s = best_of(lambda: model.run_normalized(normalised), 5)
     result = {'generator_realtime_factor': seconds / ort_s,
@@ -103,7 +103,7 @@ def bench_streaming(model, mfcc):
         'stream_hop_ms_p50': float(np.percentile(hop_ms, 50)),
         'stream_hop_ms_p99': float(np.percentile(hop_ms, 99)),
         'stream_lookahead_frames': gen.lookahead,
-        'stream_algorithmic_latency_s': gen.latency(features.StreamingMFCC().latency_samples),
+        'stream_algorithmic_latency_s': gen.latency(model.front_end.latency_samples),
     }
 
 
@@ -111,12 +111,11 @@ def inference_peak_rss_mb(model_path, seconds):
     """Peak RSS (MB) of a fresh process running only the inference path on ``seconds`` of audio."""
     code = (
         'import sys\n'
-        'from gesture_node.audio import features\n'
         'from gesture_node.bench import measure\n'
         'from gesture_node.model import runtime\n'
         'from gesture_node.stream import streamer\n'
         'm = runtime.GestureModel.load(sys.argv[1], threads=1)\n'
-        'x = features.mfcc(measure.speech_like_signal(float(sys.argv[2])))\n'
+        'x = m.features(measure.speech_like_signal(float(sys.argv[2])))\n'
         'm.generate(x)\n'
         'streamer.stream_features(m, x[:600], block_frames=1)\n'
         'print(measure.peak_rss_kb())\n')

@@ -38,6 +38,7 @@ import numpy as np
 
 from gesture_node import frames
 from gesture_node.audio import features
+from gesture_node.audio import front_end
 from gesture_node.audio import io
 from gesture_node.data import clips
 from gesture_node.errors import GestureError
@@ -47,7 +48,8 @@ MAX_MISMATCH = 2          # motion and audio feature frame counts may differ by 
 MIN_COVERAGE = 0.5        # keep a window if at least one part's mask mean reaches this
 PARTS = ('face', 'body', 'hands')
 ARRAYS = ('mfcc',) + PARTS + tuple(f'{p}_mask' for p in PARTS)
-FEATURES = {'mfcc': features.mfcc, 'mfcc_live': features.live_mfcc}
+FEATURES = {'mfcc': features.mfcc, 'mfcc_live': features.live_mfcc,
+            'mfcc_prosody': front_end.FrontEnd(prosody=True).compute}
 
 log = logging.getLogger(__name__)
 
@@ -265,6 +267,7 @@ class WindowDataset:
         if features not in FEATURES:
             raise GestureError(f'unknown features {features!r} (known: {", ".join(FEATURES)})')
         self.window, self.stride = int(window), int(stride)
+        self.features = features
         loaded = {}
         self.clips, self.ranges, index = [], [], []
         self.skipped_short = self.dropped_masked = 0
@@ -296,6 +299,11 @@ class WindowDataset:
             raise GestureError(f'every window has masks mostly zero (no part reaches a mean '
                                f'confidence of {min_coverage}): nothing to train on')
         self.index = np.array(index, np.int64)
+
+    @property
+    def feature_dim(self):
+        """Return the feature columns per frame (28, or 32 with the prosody channels)."""
+        return self.clips[0].arrays['mfcc'].shape[1] if self.clips else 0
 
     def __len__(self):
         return len(self.index)

@@ -21,8 +21,11 @@ Fields (all required):
 * ``format_version`` (int), ``name``, ``created`` (ISO 8601 UTC),
 * ``frame_layout``: ``body_joints``, ``hand_joints``, ``face_blendshapes`` (frames.py's names),
 * ``fps`` (15) and ``features``: the MFCC settings the network was trained on, ``deltas``
-  included ('centered', or 'backward' for live models; a card without it is centred),
-* ``input_normalization``: ``mean``/``std`` of the 28 features,
+  included ('centered', or 'backward' for live models; a card without it is centred), and
+  ``prosody`` (the settings of :mod:`gesture_node.audio.prosody_features`) only for a network
+  that reads the 4 prosody channels after the MFCC (``feature_dim`` 32; see
+  :mod:`gesture_node.audio.front_end`),
+* ``input_normalization``: ``mean``/``std`` of the 28 (or 32) features,
 * ``output_normalization``: ``mean``/``std`` per decoder (``face`` 52, ``body`` 42, ``hands`` 126);
   the network predicts (x - mean) / std,
 * ``model_config`` (model.ModelConfig.to_dict()), ``receptive_field``, ``pooling_factor``,
@@ -43,6 +46,8 @@ import numpy as np
 
 from gesture_node import frames
 from gesture_node.audio import features
+from gesture_node.audio import front_end as front_end_mod
+from gesture_node.audio import prosody_features
 from gesture_node.errors import GestureError
 
 FORMAT_VERSION = 1
@@ -61,12 +66,21 @@ def frame_layout():
             'face_blendshapes': list(frames.FACE_BLENDSHAPES)}
 
 
-def feature_config(deltas='centered'):
-    """Return the MFCC settings of gesture_node.audio.features, as recorded in a card."""
-    return {'sample_rate': features.SAMPLE_RATE, 'window': features.WINDOW,
-            'n_fft': features.N_FFT, 'n_mels': features.N_MELS, 'n_mfcc': features.N_MFCC,
-            'fmin': features.FMIN, 'fmax': features.FMAX, 'feature_dim': features.FEATURE_DIM,
-            'deltas': features.check_deltas(deltas)}
+def feature_config(deltas='centered', prosody=False):
+    """Return the front end's settings (MFCC, and prosody if read), as recorded in a card."""
+    front_end = front_end_mod.FrontEnd(deltas, prosody)
+    config = {'sample_rate': features.SAMPLE_RATE, 'window': features.WINDOW,
+              'n_fft': features.N_FFT, 'n_mels': features.N_MELS, 'n_mfcc': features.N_MFCC,
+              'fmin': features.FMIN, 'fmax': features.FMAX, 'feature_dim': front_end.dim,
+              'deltas': front_end.deltas}
+    if front_end.prosody:
+        config['prosody'] = prosody_features.config()
+    return config
+
+
+def card_front_end(card):
+    """Return the :class:`front_end.FrontEnd` whose rows a card's network reads."""
+    return front_end_mod.FrontEnd(card_deltas(card), 'prosody' in card['features'])
 
 
 def card_deltas(card):
@@ -141,7 +155,7 @@ def card_path(onnx_path):
 
 def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
               input_normalization, output_normalization, training=None, metrics=None,
-              lookahead=None, deltas='centered'):
+              lookahead=None, deltas='centered', prosody=False):
     """Assemble a card dict (normalisations as to_dict() dicts or objects with one)."""
     def as_dict(n):
         return n.to_dict() if hasattr(n, 'to_dict') else dict(n)
@@ -151,7 +165,7 @@ def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
         'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
         'frame_layout': frame_layout(),
         'fps': frames.FPS,
-        'features': feature_config(deltas),
+        'features': feature_config(deltas, prosody),
         'input_normalization': as_dict(input_normalization),
         'output_normalization': {part: as_dict(output_normalization[part])
                                  for part in DECODER_PARTS},
@@ -199,13 +213,20 @@ def check_card(card, where):
     if deltas not in features.DELTAS:
         raise GestureError(f'{where}: features.deltas must be one of '
                            f'{", ".join(features.DELTAS)}, not {deltas!r}')
-    if {'deltas': deltas, **recorded} != feature_config(deltas):
-        raise GestureError(f'{where}: model was trained on other audio features '
-                           f'({recorded}) than gesture_node computes ({feature_config(deltas)})')
     try:
-        features.FeatureNormalizer.from_dict(card['input_normalization'])
+        expected = feature_config(deltas, 'prosody' in recorded)
+    except GestureError as e:
+        raise GestureError(f'{where}: features: {e}') from None
+    if {'deltas': deltas, **recorded} != expected:
+        raise GestureError(f'{where}: model was trained on other audio features '
+                           f'({recorded}) than gesture_node computes ({expected})')
+    try:
+        normalizer = features.FeatureNormalizer.from_dict(card['input_normalization'])
     except GestureError as e:
         raise GestureError(f'{where}: input_normalization: {e}') from None
+    if len(normalizer.mean) != expected['feature_dim']:
+        raise GestureError(f'{where}: input_normalization has {len(normalizer.mean)} features, '
+                           f'the front end {expected["feature_dim"]}')
     out_norm = card['output_normalization']
     if not isinstance(out_norm, dict):
         raise GestureError(f'{where}: output_normalization must map face/body/hands to mean/std')

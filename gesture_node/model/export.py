@@ -103,7 +103,7 @@ def export_onnx(generator, config, path, input_norm, output_norm, training_info=
         model_mod.POOLING_FACTOR if pooling_factor is None else int(pooling_factor),
         input_norm, output_norm, training=training_info, metrics=metrics,
         lookahead=model_mod.lookahead_frames(config) if receptive_field is None else None,
-        deltas=getattr(config, 'deltas', 'centered'))
+        deltas=getattr(config, 'deltas', 'centered'), prosody=getattr(config, 'prosody', False))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     card_mod.check_card(card, card_mod.card_path(path))
     tmp = f'{path}.tmp'
@@ -134,11 +134,11 @@ def random_generator(config, seed=0):
     return randomize_batchnorm(model_mod.Generator(config), seed).eval()
 
 
-def plausible_normalization(seed=0):
+def plausible_normalization(seed=0, feature_dim=features.FEATURE_DIM):
     """Input and output normalisers for a random model: rest pose means, small spreads."""
     rng = np.random.default_rng(seed)
-    input_norm = features.FeatureNormalizer(rng.standard_normal(features.FEATURE_DIM),
-                                            0.5 + rng.random(features.FEATURE_DIM))
+    input_norm = features.FeatureNormalizer(rng.standard_normal(feature_dim),
+                                            0.5 + rng.random(feature_dim))
     body, head, hands, _ = skeleton.rest_frame()
     output_norm = {
         'face': card_mod.TargetNormalizer(np.full(frames.FACE_DIM, 0.2),
@@ -153,7 +153,7 @@ def plausible_normalization(seed=0):
 
 def export_random_model(config, path, seed=0):
     """Export a seeded random model (for tests and benchmarks) with its card; return ``path``."""
-    input_norm, output_norm = plausible_normalization(seed)
+    input_norm, output_norm = plausible_normalization(seed, config.in_dim)
     export_onnx(random_generator(config, seed), config, path, input_norm, output_norm,
                 training_info={'data': 'none: random weights (tests and benchmarks)',
                                'seed': seed},

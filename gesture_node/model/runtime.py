@@ -36,6 +36,7 @@ from gesture_node import share
 from gesture_node import skeleton
 from gesture_node import smoothing
 from gesture_node.audio import features
+from gesture_node.audio import front_end as front_end_mod
 from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
 
@@ -99,6 +100,30 @@ def resolve_deltas(deltas):
         return 'centered'
 
 
+def card_features_of(path):
+    """Return 'mfcc+prosody' if the model at ``path`` reads the prosody channels, else 'mfcc'."""
+    card, _ = card_mod.load_model_files(path)
+    return 'mfcc+prosody' if card_mod.card_front_end(card).prosody else 'mfcc'
+
+
+def resolve_scheduled_front_end(choice):
+    """
+    Return the FrontEnd an audio player computes for a scheduled gesture node.
+
+    ``choice``: 'mfcc', 'mfcc+prosody', or 'auto' = what the model a scheduled gesture node
+    loads by default (models/default.onnx) reads; plain MFCC where there is no model.
+    """
+    if choice not in front_end_mod.CHOICES:
+        raise GestureError(f'features must be one of {", ".join(front_end_mod.CHOICES)}, not '
+                           f'{choice!r}')
+    if choice == 'auto':
+        try:
+            choice = card_features_of(model_path_for('scheduled'))
+        except GestureError:
+            choice = 'mfcc'
+    return front_end_mod.FrontEnd(prosody=choice == 'mfcc+prosody')
+
+
 def card_deltas_of(path):
     """Return the MFCC delta variant the model at ``path`` reads (from its card)."""
     card, _ = card_mod.load_model_files(path)
@@ -133,9 +158,13 @@ class GestureModel:
         self.pooling_factor = int(card['pooling_factor'])
         self.lookahead = card_mod.card_lookahead(card)
         self.deltas = card_mod.card_deltas(card)
+        self.front_end = card_mod.card_front_end(card)
         self.live = card_mod.is_live(card)
         self.input_normalizer = features.FeatureNormalizer.from_dict(card['input_normalization'])
         self.input_dim = len(self.input_normalizer.mean)
+        if self.input_dim != self.front_end.dim:
+            raise GestureError(f'{where}: input_normalization has {self.input_dim} features, '
+                               f'its front end ({self.front_end.name}) {self.front_end.dim}')
         self.output_normalizers = {
             part: card_mod.TargetNormalizer.from_dict(card['output_normalization'][part], part)
             for part in OUTPUT_NAMES}
@@ -163,18 +192,18 @@ class GestureModel:
         return self.card['name']
 
     def features(self, audio_16k):
-        """Compute the (T, 28) MFCC features of mono 16 kHz audio that this network reads."""
-        return features.mfcc(audio_16k, self.deltas)
+        """Compute the (T, 28 or 32) rows of mono 16 kHz audio that this network reads."""
+        return self.front_end.compute(audio_16k)
 
     def features_like(self, audio_16k, centered_rows):
-        """Return ``centered_rows`` (``audio_16k``'s) if this network reads them, else its own."""
-        if self.deltas == 'centered':
+        """Return ``centered_rows`` (the MFCC of ``audio_16k``) if it reads them, else its own."""
+        if self.front_end == front_end_mod.FrontEnd():
             return centered_rows
         return self.features(audio_16k)[:len(centered_rows)]
 
     def streaming_features(self):
-        """Return a fresh :class:`gesture_node.audio.features.StreamingMFCC` for this network."""
-        return features.StreamingMFCC(self.deltas)
+        """Return a fresh :class:`gesture_node.audio.front_end.StreamingFrontEnd` for it."""
+        return self.front_end.streaming()
 
     def _check_chunk(self, chunk_frames):
         chunk = int(chunk_frames)

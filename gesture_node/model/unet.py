@@ -59,6 +59,7 @@ from torch import nn
 import torch.nn.functional as F  # noqa: N812
 
 from gesture_node import frames
+from gesture_node.audio import front_end
 from gesture_node.errors import GestureError
 
 POOLING_FACTOR = 8
@@ -77,7 +78,7 @@ MAX_LIVE_LOOKAHEAD = 3       # full-rate convolutions that can keep a frame of f
 class ModelConfig:
     """Channel widths and sizes of the generator and discriminator (a model card field)."""
 
-    in_dim: int = 28
+    in_dim: int = 28             # 28 MFCC columns, 32 with the prosody channels
     encoder_widths: tuple = (64, 64, 128, 128, 192, 192, 256, 256)
     decoder_widths: tuple = (192, 192, 128, 128, 96, 96, 64)
     discriminator_widths: tuple = (64, 64, 128, 128, 256, 256)
@@ -86,6 +87,7 @@ class ModelConfig:
     face_dim: int = frames.FACE_DIM
     body_dim: int = frames.BODY_DIM
     hands_dim: int = frames.HANDS_DIM
+    prosody: bool = False        # reads the 4 prosody channels after the MFCC
 
     def __post_init__(self):
         for name, n in (('encoder_widths', ENCODER_BLOCKS), ('decoder_widths', DECODER_BLOCKS),
@@ -107,6 +109,18 @@ class ModelConfig:
                                f'{self.lookahead!r}')
         if self.live and self.out_kernel != 1:
             raise GestureError('model config: a live model (lookahead >= 0) needs out_kernel 1')
+        if not isinstance(self.prosody, bool):
+            raise GestureError(f'model config: prosody must be true or false, not '
+                               f'{self.prosody!r}')
+        if self.prosody and self.live:
+            raise GestureError('model config: a live model cannot read the prosody channels '
+                               '(they wait 3 s for their audio)')
+        reads = front_end.FrontEnd(self.deltas, self.prosody).dim
+        if self.in_dim == front_end.FrontEnd().dim and reads != self.in_dim:
+            self.in_dim = reads      # the default width, widened for the prosody channels
+        if self.in_dim != reads:
+            raise GestureError(f'model config: in_dim {self.in_dim} does not match the '
+                               f'{reads} features the network reads')
 
     @property
     def live(self):
@@ -362,6 +376,26 @@ def make_live(generator, lookahead):
                 conv.weight.copy_(torch.stack(
                     [torch.zeros_like(w[..., 0]), w[..., 0], w[..., 1] + w[..., 2]], dim=-1))
     return live.train(generator.training)
+
+
+def with_prosody(generator):
+    """
+    Return a Generator that reads the prosody channels too, with the weights of ``generator``.
+
+    The first convolution gets zero weights on the 4 new input channels, so the widened network
+    computes what the MFCC-only one did until training teaches it to use them.
+    """
+    if generator.config.prosody:
+        raise GestureError('with_prosody: the generator already reads the prosody channels')
+    wide = Generator(replace(generator.config, prosody=True, in_dim=front_end.FrontEnd().dim))
+    state = generator.state_dict()
+    first = wide.encoder.blocks[0][0]
+    key = 'encoder.blocks.0.0.weight'
+    w = torch.zeros_like(first.weight)
+    w[:, :state[key].shape[1]] = state[key]
+    state[key] = w
+    wide.load_state_dict(state)
+    return wide.train(generator.training)
 
 
 def _conv_flops(scale, in_channels, out_channels, kernel):

@@ -120,6 +120,10 @@ class Launch:
         """
         return runtime.card_deltas_of(model) if model else 'auto'
 
+    def player_features(self, model):
+        """Return the ``features`` of an audio_player feeding ``model`` ('' gives 'auto')."""
+        return runtime.card_features_of(model) if model else 'auto'
+
     def live_source(self, name, **overrides):
         """Return MFCC source node ``name`` computing the deltas of the ``model`` argument's."""
         return self.node(name, deltas=self.mfcc_deltas(self.arg('model')), **overrides)

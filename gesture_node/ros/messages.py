@@ -18,7 +18,8 @@ Conversions between the core's numpy arrays and the standard ROS 2 messages of t
 
 One owner for every message layout of the graph:
 
-* ``audio/mfcc``: sensor_msgs/Image, encoding 32FC1, one row per 15 Hz frame, 28 columns,
+* ``audio/mfcc``: sensor_msgs/Image, encoding 32FC1, one row per 15 Hz frame, 28 columns (32:
+  the MFCC and the prosody channels of gesture_node.audio.front_end, for a model that reads them),
   stamp = audio time of the first row, frame_id = the audio source;
 * ``gesture/body``: geometry_msgs/PoseArray of the 13 body keypoints (frames.BODY_JOINTS order);
   the head_center pose carries head_rotation as a quaternion, the others identity;

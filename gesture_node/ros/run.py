@@ -335,6 +335,8 @@ def prepare(args):
     for source in MFCC_SOURCES:
         if model and source in graph.nodes and (source, 'deltas') not in explicit:
             graph.override(source, 'deltas', runtime.card_deltas_of(model))
+    if model and 'audio_player' in graph.nodes and ('audio_player', 'features') not in explicit:
+        graph.override('audio_player', 'features', runtime.card_features_of(model))
     return graph, resolved_parameters(graph, declared)
 
 

@@ -130,9 +130,13 @@ class GestureStream:
         """Check the settings; the first block starts the first utterance."""
         if mode not in MODES:
             raise GestureError(f'mode must be one of {", ".join(MODES)}, not {mode!r}')
+        if mode == 'live' and model.front_end.prosody:
+            raise GestureError(f'{model.path}: this model reads the prosody channels, which are '
+                               f'known up to 3 s after their audio: it runs in scheduled mode '
+                               f'(audio known ahead); live mode takes models/live.onnx')
         self.model = model
         self.mode = mode
-        self.mfcc_latency_s = features.mfcc_latency_samples(model.deltas) / features.SAMPLE_RATE
+        self.mfcc_latency_s = model.front_end.latency_samples / features.SAMPLE_RATE
         self._rest = _rest_vectors()
         self.lookahead_ms = AUTO_LOOKAHEAD_MS
         self.configure(AUTO_LOOKAHEAD_MS if lookahead_ms is None else lookahead_ms, smoothing,

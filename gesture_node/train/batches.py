@@ -40,9 +40,12 @@ def _clip_lengths(folders):
 
 
 def feature_name(cfg):
-    """Return the dataset features a config's network reads: backward deltas for live models."""
-    live = cfg['method'] != 'lstm' and cfg['model'].get('lookahead', -1) >= 0
-    return 'mfcc_live' if live else 'mfcc'
+    """Return the dataset features a config's network reads (dataset.FEATURES' keys)."""
+    if cfg['method'] == 'lstm':
+        return 'mfcc'
+    if cfg['model'].get('prosody', False):
+        return 'mfcc_prosody'
+    return 'mfcc_live' if cfg['model'].get('lookahead', -1) >= 0 else 'mfcc'
 
 
 def teacher_model_path(name):

@@ -16,8 +16,10 @@
 
 import os
 
+import numpy as np
 import torch
 
+from gesture_node.data import dataset as dataset_mod
 from gesture_node.errors import GestureError
 from gesture_node.model import baselines
 from gesture_node.model import card as card_mod
@@ -88,6 +90,27 @@ def _as_lookahead(generator, lookahead, init_model):
                        f'cannot start a run with model.lookahead {lookahead}')
 
 
+def _as_prosody(generator, prosody, init_model):
+    """Widen ``generator`` for the prosody channels if the config asks; never narrow it."""
+    have = generator.config.prosody
+    if prosody == have:
+        return generator
+    if prosody:
+        return unet.with_prosody(generator)
+    raise GestureError(f'--init-model {init_model}: the model reads the prosody channels; '
+                       f'set model.prosody: true to fine-tune it')
+
+
+def _prosody_stats(stats, train_data):
+    """Extend 28-column MFCC statistics with those of the prosody channels in train_data."""
+    have = len(stats['mfcc']['mean'])
+    if have == train_data.feature_dim:
+        return stats
+    extra = dataset_mod.compute_stats(train_data)['mfcc']
+    stats['mfcc'] = {k: np.concatenate([stats['mfcc'][k], extra[k][have:]]) for k in extra}
+    return stats
+
+
 def init_from(init_model, cfg, device, train_data, path_for_errors):
     """Load --init-model: (generator state dict, discriminator state or None, stats, cfg)."""
     if os.path.isdir(init_model):
@@ -101,18 +124,23 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
             raise GestureError(f'--init-model {init_model}: a {old["method"]} run cannot start '
                                f'a {cfg["method"]} run (different networks)')
         wanted = cfg['model'].get('lookahead', unet.SYMMETRIC)
+        prosody = cfg['model'].get('prosody', False)
         cfg = merge_config(cfg, {'model': old['model'], 'lstm': old['lstm']}, path_for_errors)
         same_disc = old['method'] == cfg['method']
         gen_state = state['generator']
         if cfg['method'] != 'lstm':
             generator = baselines.build_models(cfg['method'], model_config(cfg), None)[0]
             generator.load_state_dict(gen_state)
-            generator = _as_lookahead(generator, wanted, init_model)
+            generator = _as_prosody(_as_lookahead(generator, wanted, init_model), prosody,
+                                    init_model)
+            widened = generator.config.prosody != old['model'].get('prosody', False)
+            same_disc = same_disc and not widened
             gen_state = generator.state_dict()
-            cfg = merge_config(cfg, {'model': {'lookahead': generator.config.lookahead}},
+            cfg = merge_config(cfg, {'model': {'lookahead': generator.config.lookahead,
+                                               'prosody': generator.config.prosody}},
                                path_for_errors)
         return (gen_state, state.get('discriminator') if same_disc else None,
-                stats_from_json(state['stats']), cfg)
+                _prosody_stats(stats_from_json(state['stats']), train_data), cfg)
     card, _ = card_mod.load_model_files(init_model)
     if card['model_config'].get('type') == baselines.LSTM_TYPE:
         raise GestureError(f'--init-model {init_model}: fine-tuning an exported LSTM is not '
@@ -121,9 +149,10 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
         raise GestureError(f'--init-model {init_model}: a U-Net model cannot start an lstm run')
     generator = _as_lookahead(export.load_generator_from_onnx(init_model),
                               cfg['model'].get('lookahead', unet.SYMMETRIC), init_model)
+    generator = _as_prosody(generator, cfg['model'].get('prosody', False), init_model)
     out = card['output_normalization']
-    stats = stats_from_json({'mfcc': card['input_normalization'],
-                             **{p: out[p] for p in PARTS}})
+    stats = _prosody_stats(stats_from_json({'mfcc': card['input_normalization'],
+                                            **{p: out[p] for p in PARTS}}), train_data)
     batch_size = cfg['optimizer']['batch_size']
     calibration = [to_tensors(train_data.batch(batch_indices(len(train_data), batch_size, 0, i),
                                                stats), 'cpu')['mfcc'] for i in range(4)]

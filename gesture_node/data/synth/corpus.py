@@ -42,9 +42,9 @@ import soundfile
 
 from gesture_node import frames
 from gesture_node.audio import io as audio_io
+from gesture_node.audio import prosody
 from gesture_node.data import clips
 from gesture_node.data.synth import motion
-from gesture_node.data.synth import prosody
 from gesture_node.data.synth import room
 from gesture_node.data.synth import speech
 from gesture_node.data.synth import texts

@@ -25,7 +25,7 @@ speech's own timing. All numbers below are module constants and go into dataset.
   spine -> neck -> head / shoulders -> elbows -> wrists), so bone lengths are exact; hands
   follow the wrist in the forearm's orientation (plus pronation and wrist flexion) and the
   fingers bend by one curl angle (skeleton.hand_pose).
-* Hearing: everything is timed from the audio alone (gesture_node.data.synth.prosody), so any
+* Hearing: everything is timed from the audio alone (gesture_node.audio.prosody), so any
   recording in any voice or language can be performed: speech activity, syllable nuclei
   their prominence and emphasis, pitch accents.
 * Rest in silence: an activation eases in over ``PREPARE_S`` before each phrase of speech
@@ -60,7 +60,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from gesture_node import frames, skeleton
-from gesture_node.data.synth import prosody
+from gesture_node.audio import prosody
 from gesture_node.data.synth import visemes
 
 PREPARE_S = 0.4           # activation rises over this before speech
@@ -117,7 +117,7 @@ def rules():
     """Return the teacher's rules and constants as a JSON-able dict (for dataset.json)."""
     return {
         'kind': 'procedural teacher (rules), not ground truth; timing from the audio alone',
-        'hearing': 'gesture_node.data.synth.prosody: speech activity, syllable nuclei (de Jong & '
+        'hearing': 'gesture_node.audio.prosody: speech activity, syllable nuclei (de Jong & '
                    'Wempe 2009 style intensity peaks, voiced), prominence = z(f0) + z(level) '
                    '+ 0.5 z(length), emphasis = z(level) + 0.5 z(length), pitch accents',
         'skeleton': 'gesture_node.skeleton rest pose x body size 0.92..1.08; joint angles + '

@@ -21,7 +21,7 @@ timing), ``espeak:de`` (espeak-ng's other languages reading the corpus's English
 their own rules and prosody), ``flite:slt``, ``festival:kal_diphone``. flite and festival
 come from Debian (``flite``; ``festival`` with the festvox voices of ``FESTIVAL_VOICES``),
 all DFSG-free. They give audio only: the teacher times its motion from the audio
-(gesture_node.data.synth.prosody), and their mouths follow the loudness.
+(gesture_node.audio.prosody), and their mouths follow the loudness.
 
 Perturbation (``perturb``, sox): the speaker's pitch moved by ±3 semitones, tempo 0.85-1.2,
 and vocal-tract length by resampling the spectrum by 0.9-1.1 (sox ``speed`` with the pitch

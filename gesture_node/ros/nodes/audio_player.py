@@ -40,6 +40,11 @@ audio clock that runs away from the node clock, as ``ros2 bag play --rate`` with
 ``--clock`` does. Blocks are released on a timer at twice the row rate (100 Hz with
 ``publish_clock``, the /clock rate).
 
+``features`` says what the rows are: the 28 MFCC columns, or with ``mfcc+prosody`` the 4
+prosody channels after them (gesture_node.audio.front_end), as the gesture node's model reads;
+'auto' follows the bundled scheduled model, and ``ros2 launch`` / ``gesture run`` set it from the
+card of the model they give the gesture node.
+
 ``audio/done`` (std_msgs/Bool, reliable, transient local) is False while playing and True
 once a non-looping source has been sent and has played to its end.
 """
@@ -52,13 +57,14 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Bool
 
 from gesture_node import frames
+from gesture_node.audio import front_end
 from gesture_node.audio.bags import SAMPLE_FORMATS
 from gesture_node.audio.playback import AudioOutput
 from gesture_node.audio.schedule import load_source, ScheduledFeed, StartGate
 from gesture_node.errors import GestureError
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, OK, WARN
-from gesture_node.ros.shell import declare, Param, run_node
+from gesture_node.ros.shell import declare, one_of, Param, run_node
 
 CLOCK_TICK_S = 0.01     # /clock period (and the publishing period with publish_clock)
 MAX_TICK_S = 0.05
@@ -108,6 +114,9 @@ PARAMS = (
     Param('wait_for_subscribers_timeout_s', 10.0, 'start anyway after waiting this long for '
           'them (s)', floating=(0.0, 3600.0), read_only=True),
     Param('frame_id', 'audio', 'header.frame_id of audio/mfcc', read_only=True),
+    Param('features', 'auto', "rows to publish: 'mfcc', 'mfcc+prosody' (28 MFCC + 4 prosody "
+          "channels) or 'auto' = what the model a scheduled gesture node loads by default "
+          'reads', read_only=True, check=one_of('features', front_end.CHOICES)),
 )
 
 
@@ -128,8 +137,11 @@ class AudioPlayerNode(Node):
                         'channels': values['bag_channels'],
                         'sample_format': values['bag_sample_format'],
                         'coding': values['bag_coding']})
+        from gesture_node.model import runtime     # here: only to read the model's card
         self.feed = ScheduledFeed(self.source.audio, rate=values['rate'], loop=values['loop'],
-                                  lead_s=values['lead_s'])
+                                  lead_s=values['lead_s'],
+                                  front_end=runtime.resolve_scheduled_front_end(
+                                      values['features']))
         self.frame_id = values['frame_id']
         self.mfcc = self.create_publisher(Image, 'audio/mfcc', qos_profile_sensor_data)
         done_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
