@@ -171,3 +171,14 @@ def test_cards_that_do_not_add_up_are_refused(prosody_model, tmp_path):
         tiny_config(prosody=True, lookahead=2)
     with pytest.raises(GestureError, match='features must be one of'):
         runtime.resolve_scheduled_front_end('prosody')
+
+
+def test_the_lookahead_curve_streams_no_prosody_model_live(prosody_model, tmp_path):
+    from gesture_node.audio import io
+    from gesture_node.bench import lookahead_curve
+    x, _, _ = syllable_train()
+    wav = tmp_path / 'syllables.wav'
+    io.write_wav(wav, x.astype(np.float32), features.SAMPLE_RATE)
+    rows = lookahead_curve.run_curve([prosody_model], [wav])['rows']
+    assert [r['lookahead_ms'] for r in rows][-1] == 'exact' and 'bc' in rows[-1]
+    assert all('scheduled only' in r['note'] for r in rows[:-1])

@@ -470,9 +470,11 @@ def test_prosody_model_fine_tuned_from_an_mfcc_model(toy_data, tmp_path):
         model = runtime.GestureModel.load(str(tmp_path / 'prosody.onnx'))
         speech = clips.load_clip(clips.clip_paths(toy_data)[0]).audio
         assert model.generate(model.features(speech)).body.shape[0] > 0
-    with pytest.raises(GestureError, match='set model.prosody: true'):
-        trainer.train(toy_data, str(tmp_path / 'x'), init_model=str(tmp_path / 'prosody.onnx'),
-                      config=tiny_config(tmp_path, method='regression'), progress=False)
+    # a model that reads them keeps them, whatever the config says
+    trainer.train(toy_data, str(tmp_path / 'again'), init_model=str(tmp_path / 'prosody.onnx'),
+                  config=tiny_config(tmp_path, method='regression'), progress=False)
+    again = cli.export_run(str(tmp_path / 'again'), str(tmp_path / 'again.onnx'))
+    assert again['model_config']['prosody'] and again['features']['feature_dim'] == 32
 
 
 # -- bad input --------------------------------------------------------------------------------

@@ -31,7 +31,8 @@ streaming MFCC -> the streaming generator with causal smoothing. Per setting:
   speech metrics of :mod:`gesture_node.evaluate.speech_eval` on what the graph publishes.
 
 The ``exact`` row is the model's offline output (centred smoothing: the scheduled mode). A live
-model cannot stream with less lookahead than its card records: those rows say so instead.
+model cannot stream with less lookahead than its card records, and a model that reads the
+prosody channels does not stream live at all: those rows say so instead.
 """
 
 import time
@@ -103,6 +104,10 @@ def curve_rows(model, clips, lookaheads=LOOKAHEADS):
         if model.live and frames_ahead < model.lookahead:
             row['note'] = (f'below the minimum of this live model '
                            f'({streamer.frames_to_ms(model.lookahead):.0f} ms)')
+            rows.append(row)
+            continue
+        if model.front_end.prosody:
+            row['note'] = 'reads the prosody channels (3 s after their audio): scheduled only'
             rows.append(row)
             continue
         sequences, latencies, errors = [], [], []

@@ -90,15 +90,23 @@ def _as_lookahead(generator, lookahead, init_model):
                        f'cannot start a run with model.lookahead {lookahead}')
 
 
+def reads_prosody(init_model):
+    """Tell whether --init-model (an exported model or a run folder) reads the prosody channels."""
+    if os.path.isdir(init_model):
+        folder = os.path.join(init_model, 'checkpoints')
+        path = os.path.join(folder, 'best.pt')
+        if not os.path.isfile(path):
+            path = os.path.join(folder, 'last.pt')
+        return bool(load_checkpoint(path, 'cpu')['config']['model'].get('prosody', False))
+    card, _ = card_mod.load_model_files(init_model)
+    return bool(card['model_config'].get('prosody', False))
+
+
 def _as_prosody(generator, prosody, init_model):
-    """Widen ``generator`` for the prosody channels if the config asks; never narrow it."""
-    have = generator.config.prosody
-    if prosody == have:
-        return generator
-    if prosody:
+    """Widen ``generator`` for the prosody channels if asked; one that reads them keeps them."""
+    if prosody and not generator.config.prosody:
         return unet.with_prosody(generator)
-    raise GestureError(f'--init-model {init_model}: the model reads the prosody channels; '
-                       f'set model.prosody: true to fine-tune it')
+    return generator
 
 
 def _prosody_stats(stats, train_data):

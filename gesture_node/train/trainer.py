@@ -86,6 +86,7 @@ from gesture_node.train.config import merge_config
 from gesture_node.train.config import model_config
 from gesture_node.train.config import saved_config
 from gesture_node.train.finetune import init_from
+from gesture_node.train.finetune import reads_prosody
 from gesture_node.train.progress import RunLog
 from gesture_node.train.progress import SHORT_NAMES
 from gesture_node.train.progress import StopOnSignal
@@ -141,6 +142,9 @@ def train(data, run_dir, config=None, resume=False, init_model=None, device='cpu
             raise GestureError(f'{run_dir} already holds a training run: pass --resume to '
                                f'continue it, or choose another -o')
         cfg = load_config(config, seed=seed, iterations=iterations)
+        if init_model is not None and reads_prosody(init_model):
+            # a model that reads the prosody channels keeps them (it cannot be narrowed)
+            cfg = merge_config(cfg, {'model': {'prosody': True}}, 'the init model')
         split = {k: v for k, v in (('val', val), ('test', test)) if v is not None}
         if split:
             cfg = merge_config(cfg, {'data': split}, 'the command line')
