@@ -475,6 +475,9 @@ def test_prosody_model_fine_tuned_from_an_mfcc_model(toy_data, tmp_path):
                   config=tiny_config(tmp_path, method='regression'), progress=False)
     again = cli.export_run(str(tmp_path / 'again'), str(tmp_path / 'again.onnx'))
     assert again['model_config']['prosody'] and again['features']['feature_dim'] == 32
+    with pytest.raises(GestureError, match='start a live model from models/live.onnx'):
+        trainer.train(toy_data, str(tmp_path / 'live'), init_model=str(tmp_path / 'again.onnx'),
+                      config=tiny_config(tmp_path, model={'lookahead': 2}), progress=False)
 
 
 # -- bad input --------------------------------------------------------------------------------

@@ -161,9 +161,12 @@ def run_command(robot, port, speech, model, limit_s):
 
 def node_commands(robot, port, speech, model):
     """Return {node: command line} of the robot's graph as one process per node."""
+    from gesture_node.model import runtime
     from gesture_node.ros.registry import NODE_TYPES
     graph = node_processes.config_file(f'{robot.config}.yaml')
-    overrides = {'audio_player': {'file': speech, 'say': "''"}, 'gesture': {'model': model},
+    overrides = {'audio_player': {'file': speech, 'say': "''",
+                                  'features': runtime.card_features_of(model)},
+                 'gesture': {'model': model},
                  'retarget': {}, robot.driver: {'port': port}}
     commands = {}
     for name in (*NODES, robot.driver):
