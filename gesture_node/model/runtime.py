@@ -253,12 +253,13 @@ class GestureModel:
 
     def generate(self, mfcc, chunk_frames=None, sigma=SMOOTHING_SIGMA, on_skeleton=True):
         """
-        Raw (T, 28) MFCC features -> a smoothed GestureSequence of T frames.
+        Raw (T, 28) MFCC features (T, 32 with prosody: :meth:`features`) -> a smoothed
+        GestureSequence of T frames.
 
         Body, head rotation and hands get the σ = 1.5 Gaussian; then (``on_skeleton``) every
         bone is set to the canonical skeleton's length (skeleton.constrain_to_skeleton).
         """
-        mfcc = self._check_features(mfcc, 'MFCC features')
+        mfcc = self._check_features(mfcc, 'audio features')
         face, body, hands = self.run_normalized(self.input_normalizer.apply(mfcc), chunk_frames)
         seq = frames.GestureSequence.from_decoder_vectors(
             face, smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma))
