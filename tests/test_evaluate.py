@@ -35,6 +35,7 @@ from gesture_node.evaluate import evaluation
 from gesture_node.evaluate import fgd
 from gesture_node.evaluate import metrics
 from gesture_node.evaluate import speech_eval
+from gesture_node.model import card as card_mod
 from model_fixtures import make_model, tiny_model  # noqa: F401
 
 SR = features.SAMPLE_RATE
@@ -403,6 +404,27 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
     assert still['rest_in_time'] == still['rest_reached'] == 1.0     # it never left rest
     for row in rows.values():
         assert 0.0 <= row['rest_in_time'] <= row['rest_reached'] <= 1.0
+
+
+def test_each_speech_set_gets_its_own_table(tiny_model, eval_data, tmp_path,  # noqa: F811
+                                           capsys):
+    first, second = write_speech(tmp_path / 'read', 2), write_speech(tmp_path / 'talk', 1,
+                                                                      seed=300)
+    model = tmp_path / 'tiny.onnx'
+    shutil.copyfile(tiny_model, model)
+    shutil.copyfile(card_mod.card_path(tiny_model), card_mod.card_path(model))
+    out = tmp_path / 'report.json'
+    evaluation.main(parse([str(model), eval_data, '--speech', first, '--speech', second,
+                           '--fgd-encoder', 'none', '--json', str(out),
+                           '--record-in-card', 'test']))
+    printed = capsys.readouterr().out
+    assert '== real speech without motion: read' in printed
+    assert '== real speech without motion: talk' in printed
+    reports = json.loads(out.read_text())['speech']
+    assert [r['files'] for r in reports] == [['speech_0', 'speech_1'], ['speech_0']]
+    card, _ = card_mod.load_model_files(str(model))
+    assert card['metrics']['test/speech/read']['files'] == ['speech_0', 'speech_1']
+    assert card['metrics']['test/speech/talk']['seconds'] == reports[1]['seconds']
 
 
 def test_speech_wrong_audio_motion_is_the_real_motion_cut_in_turn(eval_data):

@@ -465,10 +465,11 @@ def add_arguments(parser):
                              'test on DATA (needs torch)')
     parser.add_argument('--sync-steps', type=int, default=None,
                         help='training steps per sync classifier (default 600)')
-    parser.add_argument('--speech', metavar='PATH', nargs='+', action='extend', default=[],
+    parser.add_argument('--speech', metavar='PATH', nargs='+', action='append', default=[],
                         help='also score the models on real speech without motion (audio '
                              'files or folders of them): BC with a bootstrap interval, '
-                             'motion size, jaw, rest; wrong-audio row from the first DATA')
+                             'motion size, jaw, rest; wrong-audio row from the first DATA. '
+                             'Repeat --speech for several sets: one table each')
     parser.add_argument('--threads', type=int, default=1, help='onnxruntime threads')
     parser.add_argument('--record-in-card', metavar='NAME',
                         help="also store the report in the model's card under metrics.NAME "
@@ -491,10 +492,9 @@ def main(args):
     reports = evaluate_datasets(args.model, args.data, args.baseline, fgd_encoder=encoder,
                                 sync_train=args.sync_test, sync_steps=args.sync_steps,
                                 threads=args.threads)
-    speech = None
-    if args.speech:
-        speech = evaluate_on_speech(args.model, args.speech, args.data[0], args.baseline,
-                                    threads=args.threads)
+    speech = [evaluate_on_speech(args.model, paths, args.data[0], args.baseline,
+                                 threads=args.threads) for paths in args.speech]
+    speech_labels = dataset_labels([paths[0] for paths in args.speech])
     labels = dataset_labels(args.data)
     for label, report in zip(labels, reports):
         if len(reports) > 1:
@@ -502,20 +502,22 @@ def main(args):
         print(format_table(report))
         if len(reports) > 1:
             print()
-    if speech is not None:
-        print(('\n' if len(reports) == 1 else '') + '== real speech without motion')
-        print(speech_eval.format_table(speech))
+    for i, report in enumerate(speech):
+        print(('\n' if len(reports) == 1 or i else '') + '== real speech without motion'
+              + (f': {speech_labels[i]}' if len(speech) > 1 else ''))
+        print(speech_eval.format_table(report))
     if args.record_in_card:
         for label, report in zip(labels, reports):
             name = args.record_in_card if len(reports) == 1 else f'{args.record_in_card}/{label}'
             record_in_card(args.model, name, report)
-        if speech is not None:
-            record_in_card(args.model, f'{args.record_in_card}/speech', speech)
+        for label, report in zip(speech_labels, speech):
+            name = f'{args.record_in_card}/speech' + (f'/{label}' if len(speech) > 1 else '')
+            record_in_card(args.model, name, report)
     if args.json:
         out = reports[0] if len(reports) == 1 else {
             'model': os.fspath(args.model), 'datasets': reports}
-        if speech is not None:
-            out = dict(out, speech=speech)
+        if speech:
+            out = dict(out, speech=speech[0] if len(speech) == 1 else speech)
         with open(args.json + '.tmp', 'w', encoding='utf-8') as f:
             json.dump(out, f, indent=1)
             f.write('\n')
