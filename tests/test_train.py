@@ -470,6 +470,9 @@ def test_prosody_model_fine_tuned_from_an_mfcc_model(toy_data, tmp_path):
         model = runtime.GestureModel.load(str(tmp_path / 'prosody.onnx'))
         speech = clips.load_clip(clips.clip_paths(toy_data)[0]).audio
         assert model.generate(model.features(speech)).body.shape[0] > 0
+    with open(REPO / 'config' / 'train' / 'prosody.yaml') as f:     # the bundled recipe
+        assert yaml.safe_load(f) == {'method': 'regression', 'model': {'prosody': True},
+                                     'loss': {'speed': 100.0}}
     # a model that reads them keeps them, whatever the config says
     trainer.train(toy_data, str(tmp_path / 'again'), init_model=str(tmp_path / 'prosody.onnx'),
                   config=tiny_config(tmp_path, method='regression'), progress=False)
