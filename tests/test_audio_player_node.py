@@ -43,6 +43,7 @@ from gesture_node.audio import front_end
 from gesture_node.audio.capture import LiveCapture
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
+from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros import run
 from gesture_node.ros.nodes import audio_player
@@ -57,9 +58,9 @@ DONE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 @pytest.fixture(scope='module')
 def speech(tmp_path_factory):
-    """(path, offline MFCC of the file) of a short speech WAV."""
+    """(path, offline rows the player computes by default: the bundled model's front end)."""
     path = speech_wav(tmp_path_factory.mktemp('speech'))
-    return path, features.mfcc(load_audio(path)[0])
+    return path, runtime.resolve_scheduled_front_end('auto').compute(load_audio(path)[0])
 
 
 class Listener:
@@ -137,7 +138,7 @@ def test_file_and_wave_bags_replay_into_the_wav_frames(ros_context, speech, spee
     """Every wave bag made from the WAV publishes the WAV's MFCC frames (to 1e-5)."""
     path, reference = speech
     where = {'file': str(path)} if source == 'file' else {'bag': str(speech_bags[source])}
-    listener, node, status = play(ros_context, rate=4.0, features='mfcc', **where)
+    listener, node, status = play(ros_context, rate=4.0, **where)
     rows = listener.rows()
     assert rows.shape == reference.shape
     assert np.max(np.abs(rows - reference)) <= 1e-5
@@ -147,11 +148,11 @@ def test_file_and_wave_bags_replay_into_the_wav_frames(ros_context, speech, spee
 @pytest.mark.parametrize('choice', ['mfcc', 'mfcc+prosody'])
 def test_features_are_the_rows_the_model_reads(ros_context, speech, choice):
     """``features``: the 28 MFCC columns, or with the prosody channels the front end's 32."""
-    path, reference = speech
+    path, _ = speech
     listener, _, _ = play(ros_context, rate=4.0, file=str(path), features=choice)
     rows = listener.rows()
-    if choice == 'mfcc+prosody':
-        reference = front_end.FrontEnd(prosody=True).compute(load_audio(path)[0])
+    reference = front_end.FrontEnd(prosody=choice == 'mfcc+prosody').compute(
+        load_audio(path)[0])
     assert rows.shape == reference.shape == (len(reference), 28 + 4 * (choice != 'mfcc'))
     assert np.max(np.abs(rows - reference)) <= 1e-5
 

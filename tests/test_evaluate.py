@@ -407,9 +407,9 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
 
 
 def test_each_speech_set_gets_its_own_table(tiny_model, eval_data, tmp_path,  # noqa: F811
-                                           capsys):
-    first, second = write_speech(tmp_path / 'read', 2), write_speech(tmp_path / 'talk', 1,
-                                                                      seed=300)
+                                            capsys):
+    first = write_speech(tmp_path / 'read', 2)
+    second = write_speech(tmp_path / 'talk', 1, seed=300)
     model = tmp_path / 'tiny.onnx'
     shutil.copyfile(tiny_model, model)
     shutil.copyfile(card_mod.card_path(tiny_model), card_mod.card_path(model))

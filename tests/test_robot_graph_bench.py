@@ -168,6 +168,10 @@ def test_node_commands_pass_what_the_launch_file_passes():
     assert [f.rsplit('/', 1)[-1] for f in files] == ['servo_controller.yaml', 'maestro.yaml']
     assert 'port:=/dev/pts/9' in driver and '__node:=servo_controller' in driver
     assert "say:=''" in commands['audio_player'] and 'model:=m.onnx' in commands['gesture']
+    assert 'features:=auto' in commands['audio_player']
+    wide = robot_graph.node_commands(robot_graph.ROBOTS['maestro'], '/dev/pts/9', '/tmp/s.wav',
+                                     'm.onnx', 'mfcc+prosody')
+    assert 'features:=mfcc+prosody' in wide['audio_player']
 
 
 # -- the emulators' record --------------------------------------------------------------------

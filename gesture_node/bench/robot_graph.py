@@ -159,13 +159,16 @@ def run_command(robot, port, speech, model, limit_s):
             '--set', f'gesture.model={model}', '--duration', f'{limit_s:g}']
 
 
-def node_commands(robot, port, speech, model):
-    """Return {node: command line} of the robot's graph as one process per node."""
-    from gesture_node.model import runtime
+def node_commands(robot, port, speech, model, features='auto'):
+    """
+    Return {node: command line} of the robot's graph as one process per node.
+
+    ``features``: what the audio_player computes (the model's: runtime.card_features_of).
+    """
     from gesture_node.ros.registry import NODE_TYPES
     graph = node_processes.config_file(f'{robot.config}.yaml')
     overrides = {'audio_player': {'file': speech, 'say': "''",
-                                  'features': runtime.card_features_of(model)},
+                                  'features': features},
                  'gesture': {'model': model},
                  'retarget': {}, robot.driver: {'port': port}}
     commands = {}
@@ -219,7 +222,9 @@ def measure_graph(name, seconds, speech, model, folder):
             limit = START_TIMEOUT_S + WARMUP_S + KILL_SETTLE_S + seconds + STOP_TIMEOUT_S
             commands = {'gesture_run': run_command(robot, emulator.port, speech, model, limit)}
         else:
-            commands = node_commands(robot, emulator.port, speech, model)
+            from gesture_node.model import runtime     # here: the card of the model it runs
+            commands = node_commands(robot, emulator.port, speech, model,
+                                     runtime.card_features_of(model))
         procs = {}
         for node, command in commands.items():
             logs[node] = os.path.join(folder, f'{node}.log')

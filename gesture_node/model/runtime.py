@@ -253,8 +253,7 @@ class GestureModel:
 
     def generate(self, mfcc, chunk_frames=None, sigma=SMOOTHING_SIGMA, on_skeleton=True):
         """
-        Raw (T, 28) MFCC features (T, 32 with prosody: :meth:`features`) -> a smoothed
-        GestureSequence of T frames.
+        Raw (T, 28) features (32 with prosody: :meth:`features`) -> a GestureSequence of T frames.
 
         Body, head rotation and hands get the σ = 1.5 Gaussian; then (``on_skeleton``) every
         bone is set to the canonical skeleton's length (skeleton.constrain_to_skeleton).
