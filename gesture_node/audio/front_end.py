@@ -85,8 +85,6 @@ class StreamingFrontEnd:
     """
 
     def __init__(self, front_end):
-        self.front_end = front_end
-        self.dim = front_end.dim
         self.latency_samples = front_end.latency_samples
         self._mfcc = features.StreamingMFCC(front_end.deltas)
         self._prosody = prosody_features.StreamingProsody() if front_end.prosody else None

@@ -109,8 +109,7 @@ class ScheduledFeed:
         if not 0.0 <= lead_s <= 60.0:
             raise GestureError(f'lead_s must be in [0, 60] s, got {lead_s!r}')
         self.audio = audio
-        self.front_end = front_end or FrontEnd()
-        self.rows = self.front_end.compute(normalize_loudness(audio, SAMPLE_RATE))
+        self.rows = (front_end or FrontEnd()).compute(normalize_loudness(audio, SAMPLE_RATE))
         self.count = len(self.rows)
         if self.count == 0:
             raise GestureError('audio source: shorter than one MFCC frame')

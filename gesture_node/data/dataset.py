@@ -267,7 +267,6 @@ class WindowDataset:
         if features not in FEATURES:
             raise GestureError(f'unknown features {features!r} (known: {", ".join(FEATURES)})')
         self.window, self.stride = int(window), int(stride)
-        self.features = features
         loaded = {}
         self.clips, self.ranges, index = [], [], []
         self.skipped_short = self.dropped_masked = 0

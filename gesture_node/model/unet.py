@@ -389,12 +389,10 @@ def with_prosody(generator):
         raise GestureError('with_prosody: the generator already reads the prosody channels')
     wide = Generator(replace(generator.config, prosody=True, in_dim=front_end.FrontEnd().dim))
     state = generator.state_dict()
-    first = wide.encoder.blocks[0][0]
-    key = 'encoder.blocks.0.0.weight'
-    w = torch.zeros_like(first.weight)
-    w[:, :state[key].shape[1]] = state[key]
-    state[key] = w
-    wide.load_state_dict(state)
+    key = 'encoder.blocks.0.0.weight'          # the first convolution: (64, in_dim, 1, 3)
+    weight = torch.zeros_like(wide.state_dict()[key])
+    weight[:, :state[key].shape[1]] = state[key]
+    wide.load_state_dict({**state, key: weight})
     return wide.train(generator.training)
 
 

@@ -90,19 +90,23 @@ def _as_lookahead(generator, lookahead, init_model):
                        f'cannot start a run with model.lookahead {lookahead}')
 
 
+def _run_checkpoint(run_dir):
+    """Return the checkpoint a run folder starts a fine-tune from: best.pt, else last.pt."""
+    folder = os.path.join(run_dir, 'checkpoints')
+    path = os.path.join(folder, 'best.pt')
+    return path if os.path.isfile(path) else os.path.join(folder, 'last.pt')
+
+
 def reads_prosody(init_model):
     """Tell whether --init-model (an exported model or a run folder) reads the prosody channels."""
     if os.path.isdir(init_model):
-        folder = os.path.join(init_model, 'checkpoints')
-        path = os.path.join(folder, 'best.pt')
-        if not os.path.isfile(path):
-            path = os.path.join(folder, 'last.pt')
-        return bool(load_checkpoint(path, 'cpu')['config']['model'].get('prosody', False))
+        config = load_checkpoint(_run_checkpoint(init_model), 'cpu')['config']
+        return bool(config['model'].get('prosody', False))
     card, _ = card_mod.load_model_files(init_model)
     return bool(card['model_config'].get('prosody', False))
 
 
-def _as_prosody(generator, prosody, init_model):
+def _as_prosody(generator, prosody):
     """Widen ``generator`` for the prosody channels if asked; one that reads them keeps them."""
     if prosody and not generator.config.prosody:
         return unet.with_prosody(generator)
@@ -122,11 +126,7 @@ def _prosody_stats(stats, train_data):
 def init_from(init_model, cfg, device, train_data, path_for_errors):
     """Load --init-model: (generator state dict, discriminator state or None, stats, cfg)."""
     if os.path.isdir(init_model):
-        folder = os.path.join(init_model, 'checkpoints')
-        path = os.path.join(folder, 'best.pt')
-        if not os.path.isfile(path):
-            path = os.path.join(folder, 'last.pt')
-        state = load_checkpoint(path, device)
+        state = load_checkpoint(_run_checkpoint(init_model), device)
         old = state['config']
         if (old['method'] == 'lstm') != (cfg['method'] == 'lstm'):
             raise GestureError(f'--init-model {init_model}: a {old["method"]} run cannot start '
@@ -139,8 +139,7 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
         if cfg['method'] != 'lstm':
             generator = baselines.build_models(cfg['method'], model_config(cfg), None)[0]
             generator.load_state_dict(gen_state)
-            generator = _as_prosody(_as_lookahead(generator, wanted, init_model), prosody,
-                                    init_model)
+            generator = _as_prosody(_as_lookahead(generator, wanted, init_model), prosody)
             widened = generator.config.prosody != old['model'].get('prosody', False)
             same_disc = same_disc and not widened
             gen_state = generator.state_dict()
@@ -157,7 +156,7 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
         raise GestureError(f'--init-model {init_model}: a U-Net model cannot start an lstm run')
     generator = _as_lookahead(export.load_generator_from_onnx(init_model),
                               cfg['model'].get('lookahead', unet.SYMMETRIC), init_model)
-    generator = _as_prosody(generator, cfg['model'].get('prosody', False), init_model)
+    generator = _as_prosody(generator, cfg['model'].get('prosody', False))
     out = card['output_normalization']
     stats = _prosody_stats(stats_from_json({'mfcc': card['input_normalization'],
                                             **{p: out[p] for p in PARTS}}), train_data)
