@@ -31,8 +31,11 @@ node's ``apply(name, value)``.
 """
 
 from dataclasses import dataclass
+import faulthandler
 import signal
+import socket
 import sys
+import threading
 
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -46,10 +49,15 @@ from rclpy.executors import SingleThreadedExecutor
 
 from gesture_node.errors import GestureError
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SHUTDOWN_GRACE_S = 4.0     # ros2 launch escalates to SIGTERM 5 s after its SIGINT
+
 
 def run_node(node_class, name, args=None, multithreaded=False):
     """Spin one ``node_class()`` until shutdown; return the process exit status."""
-    signal.signal(signal.SIGINT, lambda signum, frame: None)    # rclpy's handler shuts down
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, lambda signum, frame: None)    # rclpy's handlers shut down
+    watch_shutdown()
     rclpy.init(args=args)
     node = None
     try:
@@ -71,6 +79,28 @@ def run_node(node_class, name, args=None, multithreaded=False):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def watch_shutdown(grace_s=SHUTDOWN_GRACE_S):
+    """
+    Bound the stop: ``grace_s`` after SIGINT/SIGTERM, dump every thread's stack and exit 1.
+
+    A thread waits on Python's signal wakeup fd, which the C-level handler writes even while
+    the main thread is blocked inside the middleware (where rclpy's own handlers cannot end
+    the spin), and arms faulthandler's timer, which runs without the interpreter, so a stall
+    in the middleware's teardown at interpreter exit is covered too: its output starts with
+    ``Timeout (0:00:04)!``. Call from the main thread, before rclpy.init.
+    """
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+
+    def arm_on_a_signal(reader, writer):
+        reader.recv(1)
+        faulthandler.dump_traceback_later(grace_s, exit=True, file=sys.stderr)
+
+    threading.Thread(target=arm_on_a_signal, args=(reader, writer), name='shutdown-watch',
+                     daemon=True).start()
 
 
 @dataclass(frozen=True)
