@@ -18,6 +18,8 @@
 import json
 import os
 import shutil
+import subprocess
+import sys
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
@@ -320,3 +322,16 @@ def test_causal_smoother_passes_constants_and_lags_a_ramp_by_its_group_delay():
     y = s.push(ramp)
     assert 0.8 < s.group_delay < 1.0                  # 0.91 frames (61 ms) for sigma 1.5
     np.testing.assert_allclose(y[10:], ramp[10:] - s.group_delay, atol=1e-12)
+
+
+def test_the_gesture_node_loads_no_prosody_detector_until_a_model_reads_it():
+    """The runtime and gesture node import neither the detector nor scipy.signal (60 MB, 0.6 s)."""
+    code = ('import sys\n'
+            'import gesture_node.ros.nodes.gesture\n'
+            'print(sorted(m for m in ("scipy.signal", "gesture_node.audio.prosody") '
+            'if m in sys.modules))\n')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == '[]'
+

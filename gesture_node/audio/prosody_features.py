@@ -39,7 +39,6 @@ the player sends the features seconds early) and the reason live models do not r
 import numpy as np
 
 from gesture_node.audio import features
-from gesture_node.audio import prosody
 
 CHANNELS = ('nucleus', 'emphatic', 'emphasis', 'speech')
 N_CHANNELS = len(CHANNELS)
@@ -77,6 +76,9 @@ def block_rows(segment, start, block, n_frames):
     rows = np.zeros((count, N_CHANNELS), np.float32)
     if count == 0 or len(segment) < MIN_SEGMENT_SAMPLES:
         return rows
+    # imported on first use: every model's runtime imports this module for its constants, and
+    # the detector's scipy.signal cost each node process 60 MB and 0.6 s at start
+    from gesture_node.audio import prosody
     heard = prosody.analyse(segment, features.SAMPLE_RATE)
     offset = start / features.SAMPLE_RATE
     times = (first + np.arange(count)) / features.FPS
