@@ -334,4 +334,3 @@ def test_the_gesture_node_loads_no_prosody_detector_until_a_model_reads_it():
                             timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == '[]'
-
