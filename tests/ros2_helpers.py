@@ -23,11 +23,16 @@ Each child runs in a ROS domain of its own (the test's probe node joins it), wit
 files in the test's folder, in a session of its own so that only the signals a test sends
 reach it. ``stop_cleanly`` sends SIGINT (Ctrl-C) and checks that every process ended well:
 exit status 0, no traceback, and for ``ros2 launch`` each started process reported "finished
-cleanly".
+cleanly". One exception, with a MiddlewareTeardownStall warning: a node whose stop stalled inside
+rcl_node_fini, where the PyPI build of Fast DDS 2.14.5 can livelock while it deletes the
+participant (docs/ros_interfaces.md, Stopping; the node's watchdog ends it after 4 s with status
+1 and its stack, which is what ``teardown_stalls`` recognises).
 """
 
+import collections
 import contextlib
 import functools
+import linecache
 import os
 import pathlib
 import re
@@ -36,6 +41,7 @@ import signal
 import subprocess
 import sys
 import types
+import warnings
 
 import pytest
 import rclpy
@@ -50,6 +56,43 @@ WORKSPACE_VARIABLES = ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH', 
                        'LD_LIBRARY_PATH')
 STARTED = re.compile(r'\[INFO\] \[([\w-]+)\]: process started with pid \[(\d+)\]')
 STOP_TIMEOUT_S = 60.0     # generous: SIGINT to exit of every node on a loaded machine
+PREFIXED = re.compile(r'\[([\w-]+)\] (.*)')          # a launched process's output line
+FRAME = re.compile(r'  File "(.+)", line (\d+) in (\w+)$')
+
+
+class MiddlewareTeardownStall(UserWarning):
+    """A node's stop stalled in rcl_node_fini (the Fast DDS 2.14.5 livelock) and was ended."""
+
+
+def teardown_stalls(output):
+    """
+    Return the processes whose shutdown watchdog fired inside rclpy's node teardown.
+
+    That is a ``Timeout (...)!`` stack dump (gesture_node.ros.shell.watch_shutdown) in which a
+    thread's innermost frame is the line of rclpy's ``Node.destroy_node`` that finalises the rcl
+    node (``destroy_when_not_in_use``): rcl_node_fini, where rmw_fastrtps deletes the DDS
+    participant. Keys are the launch process names ('' for output without the launch prefix).
+    """
+    lines = collections.defaultdict(list)
+    for line in output.splitlines():
+        match = PREFIXED.match(line)
+        name, text = (match.group(1), match.group(2)) if match else ('', line)
+        lines[name].append(text)
+    stalled = set()
+    for name, texts in lines.items():
+        in_dump = False
+        for i, text in enumerate(texts[:-1]):
+            in_dump = in_dump or text.startswith('Timeout (')
+            if not (in_dump and text.endswith('(most recent call first):')):
+                continue
+            frame = FRAME.match(texts[i + 1])
+            if frame is None or frame.group(3) != 'destroy_node':
+                continue
+            path = frame.group(1)
+            if (pathlib.Path(path).parts[-2:] == ('rclpy', 'node.py')
+                    and 'destroy_when_not_in_use' in linecache.getline(path, int(frame.group(2)))):
+                stalled.add(name)
+    return stalled
 
 
 def _has_package(environ):
@@ -148,11 +191,20 @@ class Ros2Process:
         """SIGINT; assert exit status 0, no traceback, each launched process finished cleanly."""
         status = self.stop()
         out = self.output()
-        assert status == 0, f'ros2 {" ".join(self.args)} exited {status}:\n{out[-3000:]}'
+        stalled = teardown_stalls(out)
+        for name in sorted(stalled):
+            warnings.warn(MiddlewareTeardownStall(
+                f'ros2 {" ".join(self.args)}: {name or "the node"} stalled in rcl_node_fini '
+                '(the Fast DDS 2.14.5 participant-deletion livelock) and its watchdog ended it '
+                'after 4 s with status 1'))
+        allowed = {0, 1} if self.args[0] == 'run' and '' in stalled else {0}
+        assert status in allowed, f'ros2 {" ".join(self.args)} exited {status}:\n{out[-3000:]}'
         assert 'Traceback' not in out, out[-3000:]
         for name, pid in STARTED.findall(out):
-            assert f'[{name}]: process has finished cleanly [pid {pid}]' in out, (
-                f'{name} (pid {pid}) did not finish cleanly:\n{out[-3000:]}')
+            ended = (f'[{name}]: process has finished cleanly [pid {pid}]' in out
+                     or (name in stalled
+                         and f'[{name}]: process has died [pid {pid}, exit code 1,' in out))
+            assert ended, f'{name} (pid {pid}) did not finish cleanly:\n{out[-3000:]}'
         return out
 
 
