@@ -23,10 +23,16 @@ Each child runs in a ROS domain of its own (the test's probe node joins it), wit
 files in the test's folder, in a session of its own so that only the signals a test sends
 reach it. ``stop_cleanly`` sends SIGINT (Ctrl-C) and checks that every process ended well:
 exit status 0, no traceback, and for ``ros2 launch`` each started process reported "finished
-cleanly". One exception, with a MiddlewareTeardownStall warning: a node whose stop stalled inside
-rcl_node_fini, where the PyPI build of Fast DDS 2.14.5 can livelock while it deletes the
-participant (docs/ros_interfaces.md, Stopping; the node's watchdog ends it after 4 s with status
-1 and its stack, which is what ``teardown_stalls`` recognises).
+cleanly". Two things that are not ours are let through:
+
+* a node whose stop stalled inside rcl_node_fini, where the PyPI build of Fast DDS 2.14.5 can
+  livelock while it deletes the participant (docs/ros_interfaces.md, Stopping). The node's
+  watchdog ends it after 4 s with status 1 and its stack, which ``teardown_stalls`` recognises,
+  and the test gets a MiddlewareTeardownStall warning;
+* ros2 launch's own report of the KeyboardInterrupt that Ctrl-C raises in it. Launch leaves
+  Python's SIGINT handler in place and catches the exception. When it lands in a weakref
+  callback, Python prints "Exception ignored in: ..." with its traceback instead
+  (``without_launch_interrupt_reports``).
 """
 
 import collections
@@ -60,8 +66,18 @@ PREFIXED = re.compile(r'\[([\w-]+)\] (.*)')          # a launched process's outp
 FRAME = re.compile(r'  File "(.+)", line (\d+) in (\w+)$')
 
 
+LAUNCH_INTERRUPT_REPORT = re.compile(
+    r'^Exception ignored in: .*\nTraceback \(most recent call last\):\n'
+    r'(?:(?:  .*)?\n)*?KeyboardInterrupt: ?$\n?', re.M)
+
+
 class MiddlewareTeardownStall(UserWarning):
     """A node's stop stalled in rcl_node_fini (the Fast DDS 2.14.5 livelock) and was ended."""
+
+
+def without_launch_interrupt_reports(output):
+    """Return ``output`` less ros2 launch's own reports of a KeyboardInterrupt it ignored."""
+    return LAUNCH_INTERRUPT_REPORT.sub('', output)
 
 
 def teardown_stalls(output):
@@ -199,7 +215,8 @@ class Ros2Process:
                 'after 4 s with status 1'))
         allowed = {0, 1} if self.args[0] == 'run' and '' in stalled else {0}
         assert status in allowed, f'ros2 {" ".join(self.args)} exited {status}:\n{out[-3000:]}'
-        assert 'Traceback' not in out, out[-3000:]
+        ours = without_launch_interrupt_reports(out) if self.args[0] == 'launch' else out
+        assert 'Traceback' not in ours, out[-3000:]
         for name, pid in STARTED.findall(out):
             ended = (f'[{name}]: process has finished cleanly [pid {pid}]' in out
                      or (name in stalled

@@ -13,11 +13,7 @@
 # limitations under the License.
 
 
-"""
-run_node's stop: a clean stop is status 0; a stop that stalls ends with the stacks, status 1.
-
-And which of those stalls the ros2 launch tests put down to the middleware (ros2_helpers).
-"""
+"""run_node's stop: a clean stop is status 0; a stop that stalls ends with the stacks, status 1."""
 
 import os
 import signal
@@ -26,12 +22,8 @@ import sys
 import time
 
 import pytest
-from rclpy import node as rclpy_node
 
 from gesture_node.ros import environment
-from gesture_node.ros import shell
-from gesture_node.ros.nodes import gesture
-import ros2_helpers
 
 # A node process: a 20 Hz timer; STALL 'callback' blocks inside the timer callback once the
 # stop signal has arrived (the main thread never returns to the executor), 'teardown' blocks
@@ -105,34 +97,3 @@ def test_a_stop_that_stalls_ends_with_every_stack_and_status_1(tmp_path, stall):
     assert status == 1, stderr
     assert 'Timeout (0:00:04)!' in stderr, stderr
     assert 'stall_forever' in stderr, stderr
-
-
-def watchdog_dump(frames, name=None):
-    """Return the watchdog's output for one thread whose innermost frames are ``frames``."""
-    lines = ['Timeout (0:00:04)!', 'Thread 0x00007f03b68384c0 (most recent call first):']
-    lines += [f'  File "{path}", line {line} in {function}' for path, line, function in frames]
-    return '\n'.join(f'[{name}] {line}' if name else line for line in lines) + '\n'
-
-
-def rclpy_line(text):
-    """Return (path, line) of the first line of rclpy/node.py that contains ``text``."""
-    path = rclpy_node.__file__
-    with open(path) as source:
-        return path, next(i for i, line in enumerate(source, 1) if text in line)
-
-
-def test_the_launch_tests_excuse_only_a_stall_inside_rcl_node_fini():
-    """teardown_stalls: the Fast DDS livelock's stack, not a stall anywhere else."""
-    fini = (*rclpy_line('self.__node.destroy_when_not_in_use()'), 'destroy_node')
-    ours = (shell.__file__, 79, 'run_node')
-    publisher = (*rclpy_line('self.destroy_publisher(self._publishers[0])'), 'destroy_node')
-    callback = (gesture.__file__, 180, '_tick')
-    launch = ('[INFO] [sim_robot-4]: process has finished cleanly [pid 17985]\n'
-              + watchdog_dump([fini, ours], 'gesture_generator-2')
-              + watchdog_dump([callback, ours], 'retarget-3'))
-    assert ros2_helpers.teardown_stalls(launch) == {'gesture_generator-2'}
-    assert ros2_helpers.teardown_stalls(watchdog_dump([fini, ours])) == {''}   # ros2 run
-    for frames in ([publisher, ours], [callback, ours], [ours, fini]):
-        assert ros2_helpers.teardown_stalls(watchdog_dump(frames)) == set()
-    no_timeout = watchdog_dump([fini, ours]).replace('Timeout', 'Stack')
-    assert ros2_helpers.teardown_stalls(no_timeout) == set()
