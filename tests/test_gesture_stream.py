@@ -151,6 +151,35 @@ def test_timeout_flushes_and_eases_to_rest(model, speech_mfcc):
     assert stream.poll(last_input + 5.0) == []          # nothing more until new audio
 
 
+def test_rows_that_continue_an_eased_utterance_go_no_further_back(model, speech_mfcc):
+    """
+    Rows that come after the timeout but continue the utterance are dropped up to the ease.
+
+    A source that flushes its last rows late (audio_topic's gap_s 0.5 s against
+    stream_timeout_s 0.3 s): those rows are counted, the rest start an utterance, and the
+    published stamps never go back.
+    """
+    stream = GestureStream(model, mode='live', rest_ease_s=0.5, stream_timeout_s=0.3)
+    mfcc = speech_mfcc[:60]
+    out = stream.push(mfcc[:40], T0, now=T0 + 40 / frames.FPS)
+    assert stream.last_event == f'utterance 1 at {T0:.3f} s'
+    out += stream.poll(T0 + 40 / frames.FPS + 0.31)
+    assert stream.timeouts == 1
+    eased_to = out[-1].stamps[-1]                     # 7 ease frames after the last frame
+    out += stream.push(mfcc[40:43], T0 + 40 / frames.FPS, now=T0 + 3.0)    # all before it
+    assert stream.tail_rows_dropped == 3 and stream.utterances == 1
+    assert 'dropped 3 audio/mfcc rows' in stream.last_event
+    assert 'stream_timeout_s (0.3 s)' in stream.last_event
+    out += stream.push(mfcc[43:60], T0 + 43 / frames.FPS, now=T0 + 3.1)
+    assert stream.tail_rows_dropped == 3 + 4 and stream.utterances == 2   # rows 43-46 still late
+    out += stream.end_utterance()
+    stamps = np.concatenate([p.stamps for p in out])
+    assert np.all(np.diff(stamps) > 0) and stamps[np.argmax(stamps > eased_to)] > eased_to
+    assert stream.stats()['tail_rows_dropped'] == 7
+    stream.push(mfcc[:10], T0 + 100.0, now=T0 + 4.0)   # not a continuation: a new utterance
+    assert stream.tail_rows_dropped == 7 and stream.last_event == 'utterance 3 at 1100.000 s'
+
+
 def test_input_ahead_of_its_audio_survives_a_delivery_stall(model, speech_mfcc):
     """Scheduled blocks 6.5 s early: 1.2 s without input is no end; the real end still is."""
     stream = GestureStream(model, mode='scheduled', rest_ease_s=0.5, stream_timeout_s=0.3)

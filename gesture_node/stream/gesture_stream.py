@@ -152,6 +152,7 @@ class GestureStream:
         self.timeouts = 0
         self.rejected_blocks = 0
         self.rejected_rows = 0
+        self.tail_rows_dropped = 0    # rows that continued an utterance after it had ended
         self.late_frames = 0
         self.frames_out = 0
         self.last_event = ''
@@ -275,7 +276,8 @@ class GestureStream:
         if len(rows) == 0:
             return []
         out = []
-        if self._gen is not None:
+        after_idle = self._gen is None
+        if not after_idle:
             offset = first_row_time - self._expected
             if offset > GAP_TOLERANCE_S:
                 self.gaps += 1
@@ -288,7 +290,13 @@ class GestureStream:
                                    f'back {-offset:.3f} s')
                 out += self._end_utterance(ease_before=first_row_time)
         if self._gen is None:
+            dropped = self.tail_rows_dropped
+            rows, first_row_time = self._without_eased_tail(rows, first_row_time)
+            if len(rows) == 0:
+                return out
             self._start_utterance()
+            if after_idle and self.tail_rows_dropped == dropped:
+                self.last_event = f'utterance {self.utterances} at {first_row_time:.3f} s'
         self._row_stamps.extend(first_row_time + np.arange(len(rows)) / frames.FPS)
         self._expected = first_row_time + len(rows) / frames.FPS
         self._last_input = float(now)
@@ -360,6 +368,7 @@ class GestureStream:
             'utterances': self.utterances, 'gaps': self.gaps,
             'backward_jumps': self.backward_jumps, 'timeouts': self.timeouts,
             'rejected_blocks': self.rejected_blocks, 'rejected_rows': self.rejected_rows,
+            'tail_rows_dropped': self.tail_rows_dropped,
             'seconds_since_input': round(idle, 3), 'last_event': self.last_event,
             'last_error': self.last_error,
         }
@@ -371,6 +380,29 @@ class GestureStream:
                                                 self.smoothing_mode)
         self._row_stamps.clear()
         self.utterances += 1
+
+    def _without_eased_tail(self, rows, first_row_time):
+        """
+        Drop the rows of a block that continues an utterance which has already ended.
+
+        A source that flushes its last rows later than ``stream_timeout_s`` (audio_topic after
+        its ``gap_s``) sends them after the ease to rest has gone out. Their frames would be
+        stamped before frames already published, so the rows up to the last published stamp
+        are dropped and counted (``tail_rows_dropped``); later rows start a new utterance.
+        """
+        if (self._last is None or self._expected is None
+                or abs(first_row_time - self._expected) > GAP_TOLERANCE_S):
+            return rows, first_row_time
+        times = first_row_time + np.arange(len(rows)) / frames.FPS
+        late = int(np.count_nonzero(times <= self._last[0] + GAP_TOLERANCE_S))
+        if late:
+            self.tail_rows_dropped += late
+            self.last_event = (
+                f'dropped {late} audio/mfcc rows that continue the utterance which timed out: '
+                f'its ease to rest had been published; their source pauses longer than '
+                f'stream_timeout_s ({self.stream_timeout_s:g} s) before its last rows')
+            self._expected = first_row_time + late / frames.FPS
+        return rows[late:], first_row_time + late / frames.FPS
 
     def _collect_hops(self):
         self._hops.extend(self._gen.hop_seconds)

@@ -163,7 +163,7 @@ class GestureNode(Node):
                 if not self._inbox:
                     break
                 rows, stamp, received, error = self._inbox.popleft()
-            utterances = self.stream.utterances
+            events = (self.stream.utterances, self.stream.tail_rows_dropped)
             try:
                 if error is not None:
                     self.stream.reject(error)
@@ -173,7 +173,7 @@ class GestureNode(Node):
                 self.get_logger().warning(f'dropped an audio/mfcc message: {e}',
                                           throttle_duration_sec=5.0)
                 continue
-            if self.stream.utterances != utterances and self.stream.last_event:
+            if (self.stream.utterances, self.stream.tail_rows_dropped) != events:
                 self.get_logger().info(self.stream.last_event)
             self._publish(parts)
 
