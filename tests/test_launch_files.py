@@ -323,6 +323,18 @@ def test_live_launch_files_feed_the_model_its_own_features(launch_file, source, 
     assert params_files_and_values(nodes[source])[1]['deltas'] == 'centered'
 
 
+def test_the_audio_topic_graph_waits_for_the_utterances_last_rows(monkeypatch):
+    """audio_topic flushes an utterance's last rows after gap_s: the gesture node waits longer."""
+    path = REPO / 'launch' / 'sim_audio_topic.launch.py'
+    nodes = {n['name']: n for n in run_launch_file(path, monkeypatch).nodes}
+    gap_s = yaml.safe_load((REPO / 'config' / 'audio_topic.yaml').read_text())[
+        '/**/audio_topic']['ros__parameters']['gap_s']
+    assert params_files_and_values(nodes['gesture'])[1]['stream_timeout_s'] > gap_s
+    mic = {n['name']: n for n in run_launch_file(REPO / 'launch' / 'sim_mic.launch.py',
+                                                 monkeypatch).nodes}
+    assert 'stream_timeout_s' not in params_files_and_values(mic['gesture'])[1]
+
+
 @pytest.mark.parametrize('robot', ['social_robot', 'small_servo_robot'])
 def test_robot_display_follows_the_robot_argument(robot, monkeypatch):
     from gesture_node.robot.urdf_model import RobotModel

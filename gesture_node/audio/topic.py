@@ -58,6 +58,7 @@ PCM_FORMATS = {
 CODINGS = ('wave', 'mp3')
 RATES = (8000, 192000)
 MAX_CHANNELS = 32
+DEFAULT_GAP_S = 0.5      # no audio this long ends a segment: its MFCC is flushed
 FLUSH_TIMEOUT_S = 10.0   # ffmpeg's last samples after the end of its input
 
 
@@ -223,7 +224,8 @@ class TopicAudio:
     regularly, which ends a segment after ``gap_s`` without audio.
     """
 
-    def __init__(self, gain_db=0.0, vad_threshold_db=-40.0, gap_s=0.5, deltas='centered'):
+    def __init__(self, gain_db=0.0, vad_threshold_db=-40.0, gap_s=DEFAULT_GAP_S,
+                 deltas='centered'):
         """Set gain (dB), VAD threshold (dBFS), segment-ending silence and MFCC ``deltas``."""
         self.gain = db_to_gain(gain_db)
         self.vad = VoiceActivityDetector(vad_threshold_db)

@@ -128,10 +128,10 @@ class Launch:
         """Return MFCC source node ``name`` computing the deltas of the ``model`` argument's."""
         return self.node(name, deltas=self.mfcc_deltas(self.arg('model')), **overrides)
 
-    def live_gesture(self):
-        """Return the live gesture node of LIVE_GESTURE_ARGUMENTS' values."""
+    def live_gesture(self, **overrides):
+        """Return the live gesture node of LIVE_GESTURE_ARGUMENTS' values (and ``overrides``)."""
         return self.node('gesture', mode='live', model=self.arg('model'),
-                         lookahead_ms=self.number('lookahead_ms'))
+                         lookahead_ms=self.number('lookahead_ms'), **overrides)
 
     def config(self, name):
         """Return the path of config/``name`` in the share folder."""

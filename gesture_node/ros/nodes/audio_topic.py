@@ -74,8 +74,9 @@ PARAMS = (
     Param('gain_db', 0.0, 'fixed input gain (dB)', floating=(-60.0, 60.0)),
     Param('vad_threshold_db', -40.0, 'voice activity threshold (dBFS of 20 ms frames)',
           floating=(-120.0, 0.0)),
-    Param('gap_s', 0.5, 'no audio for this long (or a stamp this far off) ends an utterance: '
-          'its MFCC is flushed', floating=(0.05, 60.0), read_only=True),
+    Param('gap_s', audio_topic.DEFAULT_GAP_S,
+          'no audio for this long (or a stamp this far off) ends an utterance: its MFCC is '
+          'flushed', floating=(0.05, 60.0), read_only=True),
     mfcc_deltas_param(),
     Param('frame_id', 'audio', 'header.frame_id of audio/mfcc', read_only=True),
 )
