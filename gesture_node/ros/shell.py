@@ -95,7 +95,7 @@ def watch_shutdown(grace_s=SHUTDOWN_GRACE_S):
     writer.setblocking(False)
     signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
 
-    def arm_on_a_signal(reader, writer):
+    def arm_on_a_signal(reader, writer):     # writer: kept open while the fd is registered
         reader.recv(1)
         faulthandler.dump_traceback_later(grace_s, exit=True, file=sys.stderr)
 
