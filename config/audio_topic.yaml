@@ -12,4 +12,6 @@
     gap_s: 0.5               # no audio this long (or a stamp this far off) ends an utterance
     deltas: auto             # MFCC deltas: backward (live model), centered (offline model),
                              # auto = those of the live gesture node's bundled model
+    features: auto           # rows: mfcc, or mfcc+prosody (a live model that reads the live
+                             # prosody channels); auto = what the bundled live model reads
     frame_id: audio

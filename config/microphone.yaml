@@ -15,4 +15,6 @@
     stall_s: 1.0             # no audio for this long = device lost
     deltas: auto             # MFCC deltas: backward (live model), centered (offline model),
                              # auto = those of the live gesture node's bundled model
+    features: auto           # rows: mfcc, or mfcc+prosody (a live model that reads the live
+                             # prosody channels); auto = what the bundled live model reads
     frame_id: microphone

@@ -106,8 +106,6 @@ def test_front_end_joins_mfcc_and_prosody():
         np.testing.assert_allclose(stream(wide.streaming(), x, block), rows, atol=1e-5)
     assert wide.latency_samples == prosody_features.LATENCY_SAMPLES
     assert plain.latency_samples == features.mfcc_latency_samples('centered')
-    with pytest.raises(GestureError, match='live model cannot wait'):
-        front_end.FrontEnd('backward', prosody=True)
     with pytest.raises(GestureError, match='NaN'):
         wide.compute(np.full(1000, np.nan))
 
@@ -167,8 +165,6 @@ def test_cards_that_do_not_add_up_are_refused(prosody_model, tmp_path):
     changed['features']['prosody']['context_s'] = 2.0
     with pytest.raises(GestureError, match='other audio features'):
         card_mod.check_card(changed, 'card')
-    with pytest.raises(GestureError, match='live model cannot read the prosody'):
-        tiny_config(prosody=True, lookahead=2)
     with pytest.raises(GestureError, match='features must be one of'):
         runtime.resolve_scheduled_front_end('prosody')
 

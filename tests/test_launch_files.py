@@ -316,11 +316,13 @@ def test_live_launch_files_feed_the_model_its_own_features(launch_file, source, 
     path = REPO / 'launch' / f'{launch_file}.launch.py'
     nodes = {n['name']: n for n in run_launch_file(path, monkeypatch).nodes}
     assert params_files_and_values(nodes[source])[1]['deltas'] == 'auto'
+    assert params_files_and_values(nodes[source])[1]['features'] == 'auto'
     gesture = params_files_and_values(nodes['gesture'])[1]
     assert gesture['model'] == '' and gesture['lookahead_ms'] == -1.0
     default = str(REPO / 'models' / 'default.onnx')
     nodes = {n['name']: n for n in run_launch_file(path, monkeypatch, model=default).nodes}
     assert params_files_and_values(nodes[source])[1]['deltas'] == 'centered'
+    assert params_files_and_values(nodes[source])[1]['features'] == 'mfcc'
 
 
 def test_the_audio_topic_graph_waits_for_the_utterances_last_rows(monkeypatch):

@@ -111,9 +111,15 @@ def test_live_sources_compute_the_deltas_of_the_gesture_model(tmp_path):
     assert params['gesture']['model'] == '' and params['gesture']['lookahead_ms'] == -1.0
     _, params = run.prepare(parse('sim', '--mic', '--set', 'gesture.model=models/default.onnx'))
     assert params['microphone']['deltas'] == 'centered'
+    assert params['microphone']['features'] == 'mfcc'       # its prosody is scheduled only
     live = make_model(tmp_path, 'live', tiny_config(lookahead=2))
     _, params = run.prepare(parse('sim', '--mic', '--set', f'gesture.model={live}'))
     assert params['microphone']['deltas'] == 'backward'
+    assert params['microphone']['features'] == 'mfcc'
+    wide = make_model(tmp_path, 'live_prosody', tiny_config(lookahead=2, prosody=True))
+    _, params = run.prepare(parse('sim', '--mic', '--set', f'gesture.model={wide}'))
+    assert (params['microphone']['deltas'], params['microphone']['features']) == (
+        'backward', 'mfcc+prosody')
     _, params = run.prepare(parse('sim', '--mic', '--set', f'gesture.model={live}', '--set',
                                   'microphone.deltas=centered'))   # --set has the last word
     assert params['microphone']['deltas'] == 'centered'

@@ -32,6 +32,7 @@ torch = pytest.importorskip('torch', reason='torch (the training extra) is neede
 from gesture_node import frames  # noqa: E402
 from gesture_node import skeleton  # noqa: E402
 from gesture_node.audio import features  # noqa: E402
+from gesture_node.audio import live_prosody  # noqa: E402
 from gesture_node.data import clips  # noqa: E402
 from gesture_node.errors import GestureError  # noqa: E402
 from gesture_node.model import baselines  # noqa: E402
@@ -478,9 +479,14 @@ def test_prosody_model_fine_tuned_from_an_mfcc_model(toy_data, tmp_path):
                   config=tiny_config(tmp_path, method='regression'), progress=False)
     again = cli.export_run(str(tmp_path / 'again'), str(tmp_path / 'again.onnx'))
     assert again['model_config']['prosody'] and again['features']['feature_dim'] == 32
-    with pytest.raises(GestureError, match='start a live model from models/live.onnx'):
-        trainer.train(toy_data, str(tmp_path / 'live'), init_model=str(tmp_path / 'again.onnx'),
-                      config=tiny_config(tmp_path, model={'lookahead': 2}), progress=False)
+    # made live, it reads the live prosody channels (they wait for no future audio)
+    trainer.train(toy_data, str(tmp_path / 'live'), init_model=str(tmp_path / 'again.onnx'),
+                  config=tiny_config(tmp_path, model={'lookahead': 2}), progress=False)
+    live = cli.export_run(str(tmp_path / 'live'), str(tmp_path / 'live.onnx'))
+    assert live['lookahead'] == 2 and live['features']['deltas'] == 'backward'
+    assert live['features']['prosody'] == live_prosody.config()
+    model = runtime.GestureModel.load(str(tmp_path / 'live.onnx'))
+    assert model.front_end.live_prosody and model.input_dim == 32
 
 
 # -- bad input --------------------------------------------------------------------------------

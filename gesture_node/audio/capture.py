@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from gesture_node.audio import features
+from gesture_node.audio import front_end as front_end_mod
 from gesture_node.audio.devices import resolve_device
 from gesture_node.audio.dsp import db_to_gain
 from gesture_node.audio.dsp import RunningLoudness
@@ -78,13 +79,15 @@ class LiveCapture:
     def __init__(self, device='', sample_rate=48000, channels=1, block_ms=20.0, gain_db=0.0,
                  agc=False, vad_threshold_db=-40.0, latency_ms=DEFAULT_LATENCY_MS, reconnect_s=1.0,
                  reconnect_max_s=8.0, stall_s=1.0, start_timeout_s=5.0, clock=time.time,
-                 stream_class=None, deltas='centered'):
+                 stream_class=None, deltas='centered', front_end=None):
         """
         Set the capture up; ``start()`` (or the first ``poll()``) opens the device.
 
         ``stream_class`` replaces sounddevice.InputStream (same constructor and callback), for
         tests that emulate a sound card. ``deltas``: the MFCC delta variant ('centered', or
         'backward' for a live model: 64 ms instead of 197 ms of feature latency).
+        ``front_end`` (a :class:`front_end.FrontEnd`) replaces ``deltas`` where the rows should
+        carry more than the MFCC (a live model that reads the live prosody channels).
         """
         for name, value, lo, hi in (('sample_rate', sample_rate, 8000, 192000),
                                     ('channels', channels, 1, 32),
@@ -108,7 +111,7 @@ class LiveCapture:
         self.vad = VoiceActivityDetector(vad_threshold_db)
         self.agc = RunningLoudness() if agc else None
         self.resampler = StreamingResampler(self.sample_rate, SAMPLE_RATE)
-        self.mfcc = features.StreamingMFCC(deltas)
+        self.mfcc = (front_end or front_end_mod.FrontEnd(deltas)).streaming()
         self._queue = deque()
         self._lock = threading.Lock()
         self._stream = None

@@ -17,8 +17,10 @@ The rows a network reads, per 15 Hz frame: the one owner of "which audio feature
 
 * 28 MFCC columns (:mod:`gesture_node.audio.features`), with centred deltas, or backward ones
   for live models;
-* then, for a model trained with them (``prosody``), the 4 prosody channels of
-  :mod:`gesture_node.audio.prosody_features`: 32 columns.
+* then, for a model trained with them (``prosody``), 4 prosody channels: 32 columns. A model
+  with centred deltas reads those of :mod:`gesture_node.audio.prosody_features` (heard in 2 s
+  blocks, up to 3 s late: for audio known ahead); a live model (backward deltas) reads those
+  of :mod:`gesture_node.audio.live_prosody`, which never wait past the MFCC window.
 
 :meth:`FrontEnd.compute` is the offline computation; :meth:`FrontEnd.streaming` returns a
 :class:`StreamingFrontEnd` whose rows equal it however the audio is split into blocks.
@@ -28,8 +30,8 @@ A model card records the front end (``features``; see :mod:`gesture_node.model.c
 import numpy as np
 
 from gesture_node.audio import features
+from gesture_node.audio import live_prosody
 from gesture_node.audio import prosody_features
-from gesture_node.errors import GestureError
 
 # what an audio source can be told to compute: 'auto' = what the model it feeds reads
 CHOICES = ('auto', 'mfcc', 'mfcc+prosody')
@@ -41,13 +43,22 @@ class FrontEnd:
     def __init__(self, deltas='centered', prosody=False):
         self.deltas = features.check_deltas(deltas)
         self.prosody = bool(prosody)
-        if self.prosody and self.deltas != 'centered':
-            raise GestureError('the prosody channels are for models that see the audio ahead '
-                               '(centred deltas); a live model cannot wait 3 s for them')
         self.dim = features.FEATURE_DIM + (prosody_features.N_CHANNELS if self.prosody else 0)
         mfcc_wait = features.mfcc_latency_samples(self.deltas)
         self.latency_samples = (max(mfcc_wait, prosody_features.LATENCY_SAMPLES)
-                                if self.prosody else mfcc_wait)
+                                if self.prosody and not self.live_prosody else mfcc_wait)
+
+    @property
+    def live_prosody(self):
+        """Tell whether the prosody channels are the live ones (backward deltas: a live model)."""
+        return self.prosody and self.deltas == 'backward'
+
+    @property
+    def prosody_config(self):
+        """Return the settings of the prosody channels read, as a card records them (or None)."""
+        if not self.prosody:
+            return None
+        return live_prosody.config() if self.live_prosody else prosody_features.config()
 
     def __eq__(self, other):
         return (isinstance(other, FrontEnd) and (self.deltas, self.prosody)
@@ -58,7 +69,9 @@ class FrontEnd:
 
     @property
     def name(self):
-        """Return a short description: 'mfcc', 'mfcc (backward deltas)' or 'mfcc + prosody'."""
+        """Return a short description: 'mfcc', 'mfcc (backward deltas)', 'mfcc + prosody' ...."""
+        if self.live_prosody:
+            return 'mfcc (backward deltas) + live prosody'
         if self.prosody:
             return 'mfcc + prosody'
         return 'mfcc' if self.deltas == 'centered' else 'mfcc (backward deltas)'
@@ -68,7 +81,8 @@ class FrontEnd:
         rows = features.mfcc(audio_16k, self.deltas)
         if not self.prosody:
             return rows
-        return np.concatenate([rows, prosody_features.channels(audio_16k, len(rows))], axis=1)
+        module = live_prosody if self.live_prosody else prosody_features
+        return np.concatenate([rows, module.channels(audio_16k, len(rows))], axis=1)
 
     def streaming(self):
         """Return a fresh :class:`StreamingFrontEnd`."""
@@ -87,7 +101,11 @@ class StreamingFrontEnd:
     def __init__(self, front_end):
         self.latency_samples = front_end.latency_samples
         self._mfcc = features.StreamingMFCC(front_end.deltas)
-        self._prosody = prosody_features.StreamingProsody() if front_end.prosody else None
+        self._prosody = None
+        if front_end.live_prosody:
+            self._prosody = live_prosody.StreamingLiveProsody()
+        elif front_end.prosody:
+            self._prosody = prosody_features.StreamingProsody()
         self._pending = [np.zeros((0, features.FEATURE_DIM), np.float32),
                          np.zeros((0, prosody_features.N_CHANNELS), np.float32)]
         self.frames_emitted = 0

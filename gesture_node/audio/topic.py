@@ -42,6 +42,7 @@ import threading
 import numpy as np
 
 from gesture_node.audio import features
+from gesture_node.audio import front_end as front_end_mod
 from gesture_node.audio.dsp import db_to_gain
 from gesture_node.audio.dsp import StreamingResampler
 from gesture_node.audio.dsp import VoiceActivityDetector
@@ -225,12 +226,17 @@ class TopicAudio:
     """
 
     def __init__(self, gain_db=0.0, vad_threshold_db=-40.0, gap_s=DEFAULT_GAP_S,
-                 deltas='centered'):
-        """Set gain (dB), VAD threshold (dBFS), segment-ending silence and MFCC ``deltas``."""
+                 deltas='centered', front_end=None):
+        """
+        Set gain (dB), VAD threshold (dBFS), segment-ending silence and MFCC ``deltas``.
+
+        ``front_end`` (a :class:`front_end.FrontEnd`) replaces ``deltas`` where the rows should
+        carry more than the MFCC (a live model that reads the live prosody channels).
+        """
         self.gain = db_to_gain(gain_db)
         self.vad = VoiceActivityDetector(vad_threshold_db)
         self.gap_s = float(gap_s)
-        self.mfcc = features.StreamingMFCC(deltas)
+        self.mfcc = (front_end or front_end_mod.FrontEnd(deltas)).streaming()
         self.format = None
         self._decoder = None
         self._resampler = None

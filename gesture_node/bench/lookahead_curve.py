@@ -106,7 +106,7 @@ def curve_rows(model, clips, lookaheads=LOOKAHEADS):
                            f'({streamer.frames_to_ms(model.lookahead):.0f} ms)')
             rows.append(row)
             continue
-        if model.front_end.prosody:
+        if model.front_end.prosody and not model.front_end.live_prosody:
             row['note'] = 'reads the prosody channels (3 s after their audio): scheduled only'
             rows.append(row)
             continue

@@ -49,7 +49,8 @@ MIN_COVERAGE = 0.5        # keep a window if at least one part's mask mean reach
 PARTS = ('face', 'body', 'hands')
 ARRAYS = ('mfcc',) + PARTS + tuple(f'{p}_mask' for p in PARTS)
 FEATURES = {'mfcc': features.mfcc, 'mfcc_live': features.live_mfcc,
-            'mfcc_prosody': front_end.FrontEnd(prosody=True).compute}
+            'mfcc_prosody': front_end.FrontEnd(prosody=True).compute,
+            'mfcc_live_prosody': front_end.FrontEnd('backward', prosody=True).compute}
 
 log = logging.getLogger(__name__)
 

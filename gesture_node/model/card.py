@@ -22,9 +22,9 @@ Fields (all required):
 * ``frame_layout``: ``body_joints``, ``hand_joints``, ``face_blendshapes`` (frames.py's names),
 * ``fps`` (15) and ``features``: the MFCC settings the network was trained on, ``deltas``
   included ('centered', or 'backward' for live models; a card without it is centred), and
-  ``prosody`` (the settings of :mod:`gesture_node.audio.prosody_features`) only for a network
-  that reads the 4 prosody channels after the MFCC (``feature_dim`` 32; see
-  :mod:`gesture_node.audio.front_end`),
+  ``prosody`` (the settings of :mod:`gesture_node.audio.prosody_features`, or for a live model
+  of :mod:`gesture_node.audio.live_prosody`) only for a network that reads the 4 prosody
+  channels after the MFCC (``feature_dim`` 32; see :mod:`gesture_node.audio.front_end`),
 * ``input_normalization``: ``mean``/``std`` of the 28 (or 32) features,
 * ``output_normalization``: ``mean``/``std`` per decoder (``face`` 52, ``body`` 42, ``hands`` 126);
   the network predicts (x - mean) / std,
@@ -47,7 +47,6 @@ import numpy as np
 from gesture_node import frames
 from gesture_node.audio import features
 from gesture_node.audio import front_end as front_end_mod
-from gesture_node.audio import prosody_features
 from gesture_node.errors import GestureError
 
 FORMAT_VERSION = 1
@@ -74,7 +73,7 @@ def feature_config(deltas='centered', prosody=False):
               'fmin': features.FMIN, 'fmax': features.FMAX, 'feature_dim': front_end.dim,
               'deltas': front_end.deltas}
     if front_end.prosody:
-        config['prosody'] = prosody_features.config()
+        config['prosody'] = front_end.prosody_config
     return config
 
 

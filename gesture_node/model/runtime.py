@@ -100,10 +100,46 @@ def resolve_deltas(deltas):
         return 'centered'
 
 
+def resolve_live_front_end(deltas, choice):
+    """
+    Return the FrontEnd a live MFCC source (microphone, audio_topic) computes.
+
+    ``deltas`` as :func:`resolve_deltas`; ``choice`` 'mfcc', 'mfcc+prosody' (backward deltas
+    only: the live prosody channels), or 'auto' = what the model a live gesture node loads by
+    default reads, where its deltas are the ones resolved.
+    """
+    deltas = resolve_deltas(deltas)
+    if choice not in front_end_mod.CHOICES:
+        raise GestureError(f'features must be one of {", ".join(front_end_mod.CHOICES)}, not '
+                           f'{choice!r}')
+    if choice == 'auto':
+        try:
+            live = card_mod.card_front_end(card_mod.load_model_files(model_path_for('live'))[0])
+        except GestureError:
+            live = front_end_mod.FrontEnd(deltas)
+        choice = 'mfcc+prosody' if live.prosody and live.deltas == deltas else 'mfcc'
+    if choice == 'mfcc+prosody' and deltas != 'backward':
+        raise GestureError('features mfcc+prosody in a live source needs deltas backward (the '
+                           'live prosody channels); with centred deltas they wait 3 s for their '
+                           'audio, so only the audio_player computes them')
+    return front_end_mod.FrontEnd(deltas, prosody=choice == 'mfcc+prosody')
+
+
 def card_features_of(path):
     """Return 'mfcc+prosody' if the model at ``path`` reads the prosody channels, else 'mfcc'."""
     card, _ = card_mod.load_model_files(path)
     return 'mfcc+prosody' if card_mod.card_front_end(card).prosody else 'mfcc'
+
+
+def card_live_features_of(path):
+    """
+    Return the ``features`` of a live source (microphone, audio_topic) feeding the model at path.
+
+    'mfcc+prosody' only for a live model that reads the live prosody channels; a model that
+    reads the offline ones runs in scheduled mode only, which its gesture node says.
+    """
+    card, _ = card_mod.load_model_files(path)
+    return 'mfcc+prosody' if card_mod.card_front_end(card).live_prosody else 'mfcc'
 
 
 def resolve_scheduled_front_end(choice):

@@ -112,9 +112,6 @@ class ModelConfig:
         if not isinstance(self.prosody, bool):
             raise GestureError(f'model config: prosody must be true or false, not '
                                f'{self.prosody!r}')
-        if self.prosody and self.live:
-            raise GestureError('model config: a live model cannot read the prosody channels '
-                               '(they wait 3 s for their audio)')
         reads = front_end.FrontEnd(self.deltas, self.prosody).dim
         if self.in_dim == front_end.FrontEnd().dim and reads != self.in_dim:
             self.in_dim = reads      # the default width, widened for the prosody channels

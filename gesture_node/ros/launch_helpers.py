@@ -125,8 +125,10 @@ class Launch:
         return runtime.card_features_of(model) if model else 'auto'
 
     def live_source(self, name, **overrides):
-        """Return MFCC source node ``name`` computing the deltas of the ``model`` argument's."""
-        return self.node(name, deltas=self.mfcc_deltas(self.arg('model')), **overrides)
+        """Return MFCC source node ``name`` computing the rows the ``model`` argument reads."""
+        model = self.arg('model')
+        features = runtime.card_live_features_of(model) if model else 'auto'
+        return self.node(name, deltas=self.mfcc_deltas(model), features=features, **overrides)
 
     def live_gesture(self, **overrides):
         """Return the live gesture node of LIVE_GESTURE_ARGUMENTS' values (and ``overrides``)."""

@@ -319,7 +319,7 @@ def apply_sets(graph, sets, declared):
     return done
 
 
-MFCC_SOURCES = ('microphone', 'audio_topic')   # live sources: their deltas follow the model
+MFCC_SOURCES = ('microphone', 'audio_topic')   # live sources: their front end follows the model
 
 
 def prepare(args):
@@ -335,6 +335,8 @@ def prepare(args):
     for source in MFCC_SOURCES:
         if model and source in graph.nodes and (source, 'deltas') not in explicit:
             graph.override(source, 'deltas', runtime.card_deltas_of(model))
+        if model and source in graph.nodes and (source, 'features') not in explicit:
+            graph.override(source, 'features', runtime.card_live_features_of(model))
     if model and 'audio_player' in graph.nodes and ('audio_player', 'features') not in explicit:
         graph.override('audio_player', 'features', runtime.card_features_of(model))
     return graph, resolved_parameters(graph, declared)

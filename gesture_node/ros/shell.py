@@ -151,6 +151,15 @@ def mfcc_deltas_param():
                  read_only=True, check=one_of('deltas', runtime.DELTA_CHOICES))
 
 
+def live_features_param():
+    """Return the ``features`` parameter of the MFCC sources (microphone, audio_topic)."""
+    from gesture_node.audio import front_end
+    return Param('features', 'auto', 'rows computed: mfcc, or mfcc+prosody (backward deltas: '
+                 'the live prosody channels); auto = what the model a live gesture node loads '
+                 'by default reads', read_only=True,
+                 check=one_of('features', front_end.CHOICES))
+
+
 def declare(node, params, apply=None):
     """
     Declare ``params`` on ``node``; return dict name -> starting value.

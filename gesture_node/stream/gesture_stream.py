@@ -130,7 +130,7 @@ class GestureStream:
         """Check the settings; the first block starts the first utterance."""
         if mode not in MODES:
             raise GestureError(f'mode must be one of {", ".join(MODES)}, not {mode!r}')
-        if mode == 'live' and model.front_end.prosody:
+        if mode == 'live' and model.front_end.prosody and not model.front_end.live_prosody:
             raise GestureError(f'{model.path}: this model reads the prosody channels, which are '
                                f'known up to 3 s after their audio: it runs in scheduled mode '
                                f'(audio known ahead); live mode takes models/live.onnx')

@@ -43,9 +43,10 @@ def feature_name(cfg):
     """Return the dataset features a config's network reads (dataset.FEATURES' keys)."""
     if cfg['method'] == 'lstm':
         return 'mfcc'
+    live = cfg['model'].get('lookahead', -1) >= 0
     if cfg['model'].get('prosody', False):
-        return 'mfcc_prosody'
-    return 'mfcc_live' if cfg['model'].get('lookahead', -1) >= 0 else 'mfcc'
+        return 'mfcc_live_prosody' if live else 'mfcc_prosody'
+    return 'mfcc_live' if live else 'mfcc'
 
 
 def teacher_model_path(name):

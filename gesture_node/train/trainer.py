@@ -143,11 +143,8 @@ def train(data, run_dir, config=None, resume=False, init_model=None, device='cpu
                                f'continue it, or choose another -o')
         cfg = load_config(config, seed=seed, iterations=iterations)
         if init_model is not None and reads_prosody(init_model):
-            # a model that reads the prosody channels keeps them (it cannot be narrowed)
-            if cfg['model'].get('lookahead', -1) >= 0:
-                raise GestureError(f'--init-model {init_model} reads the prosody channels, '
-                                   f'which a live model cannot wait for: start a live model '
-                                   f'from models/live.onnx (or an MFCC-only model)')
+            # a model that reads the prosody channels keeps them (it cannot be narrowed); made
+            # live, it reads the live ones (audio.live_prosody)
             cfg = merge_config(cfg, {'model': {'prosody': True}}, 'the init model')
         split = {k: v for k, v in (('val', val), ('test', test)) if v is not None}
         if split:

@@ -47,7 +47,8 @@ from gesture_node.errors import GestureError
 from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
-from gesture_node.ros.shell import declare, mfcc_deltas_param, Param, run_node
+from gesture_node.ros.shell import declare, live_features_param, mfcc_deltas_param, Param
+from gesture_node.ros.shell import run_node
 
 AUDIO_DEPTH = 100        # reliable, deeper than audio_capture's publishers (10)
 MAX_HELD = 500           # chunks kept while no format is known (the oldest go first)
@@ -78,6 +79,7 @@ PARAMS = (
           'no audio for this long (or a stamp this far off) ends an utterance: its MFCC is '
           'flushed', floating=(0.05, 60.0), read_only=True),
     mfcc_deltas_param(),
+    live_features_param(),
     Param('frame_id', 'audio', 'header.frame_id of audio/mfcc', read_only=True),
 )
 
@@ -97,7 +99,8 @@ class AudioTopicNode(Node):
         self.frame_id = values['frame_id']
         self.stream = audio_topic.TopicAudio(values['gain_db'], values['vad_threshold_db'],
                                              values['gap_s'],
-                                             deltas=runtime.resolve_deltas(values['deltas']))
+                                             front_end=runtime.resolve_live_front_end(
+                                                 values['deltas'], values['features']))
         self.problem = ''
         self.dropped = 0
         self.messages_sent = 0

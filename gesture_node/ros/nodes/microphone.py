@@ -46,7 +46,8 @@ from gesture_node.audio import capture
 from gesture_node.model import runtime
 from gesture_node.ros import messages
 from gesture_node.ros.diagnostics import DiagnosticsPublisher, ERROR, OK, WARN
-from gesture_node.ros.shell import declare, mfcc_deltas_param, Param, run_node
+from gesture_node.ros.shell import declare, live_features_param, mfcc_deltas_param, Param
+from gesture_node.ros.shell import run_node
 
 REPORT_S = 0.25          # diagnostics values refreshed this often (published at 1 Hz)
 
@@ -72,6 +73,7 @@ PARAMS = (
     Param('stall_s', 1.0, 'no audio for this long = device lost (s)', floating=(0.1, 60.0),
           read_only=True),
     mfcc_deltas_param(),
+    live_features_param(),
     Param('frame_id', 'microphone', 'header.frame_id of audio/mfcc', read_only=True),
 )
 
@@ -91,7 +93,7 @@ class MicrophoneNode(Node):
             vad_threshold_db=values['vad_threshold_db'], latency_ms=values['latency_ms'],
             reconnect_s=values['reconnect_s'], reconnect_max_s=values['reconnect_max_s'],
             stall_s=values['stall_s'], clock=self._now,
-            deltas=runtime.resolve_deltas(values['deltas']))
+            front_end=runtime.resolve_live_front_end(values['deltas'], values['features']))
         self.publisher = self.create_publisher(Image, 'audio/mfcc', qos_profile_sensor_data)
         group = MutuallyExclusiveCallbackGroup()
         self.diagnostics = DiagnosticsPublisher(self, 'capture', values['device'] or 'default',
