@@ -41,6 +41,7 @@ from sensor_msgs.msg import Image
 import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
+from gesture_node.audio.front_end import FrontEnd
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
 from gesture_node.model import runtime
@@ -212,6 +213,16 @@ def test_parameters_are_validated(ros_context):
         assert node.capture.mfcc.latency_samples == 3158
     finally:
         node.destroy_node()
+    node = MicrophoneNode(context=ros_context, parameter_overrides=overrides(
+        device='no-such-microphone-xyz', deltas='backward', features='mfcc+prosody'))
+    try:      # a live model that reads the live prosody channels: 32 columns, no extra wait
+        assert node.capture.mfcc.front_end == FrontEnd('backward', prosody=True)
+        assert node.capture.mfcc.latency_samples == 1024
+    finally:
+        node.destroy_node()
+    with pytest.raises(GestureError, match='needs deltas backward'):
+        MicrophoneNode(context=ros_context, parameter_overrides=overrides(
+            deltas='centered', features='mfcc+prosody'))
 
 
 def test_main_exits_nonzero_with_one_line():

@@ -215,12 +215,29 @@ def test_speed_loss_charges_when_the_arms_move_not_where_to():
     assert float(steps.speed_loss(*_arms(late), batch, ones)) == 0.0
 
 
-def test_the_speed_term_trains_and_is_logged(toy_data, tmp_path):
+def test_motion_loss_charges_how_much_the_arms_move_not_when():
+    ones = {'body': torch.ones(1, 42, 1), 'hands': torch.ones(1, 126, 1)}
+    stroke = np.r_[np.zeros(8), np.linspace(0, 0.15, 5), np.full(11, 0.15)]
+    late = np.r_[np.zeros(12), np.linspace(0, 0.15, 5), np.full(7, 0.15)]
+    target_body, target_hands = _arms(stroke)
+    batch = {'body': target_body, 'hands': target_hands,
+             'body_mask': torch.ones(1, 42, 24), 'hands_mask': torch.ones(1, 126, 24)}
+    assert float(steps.motion_loss(*_arms(late), batch, ones)) < 1e-6       # late: no charge
+    assert float(steps.speed_loss(*_arms(late), batch, ones)) > 0.1
+    # half the stroke: 0.15 m in 23 steps of 1/15 s against 0.075 m
+    half = float(steps.motion_loss(*_arms(stroke / 2), batch, ones))
+    assert half == pytest.approx(0.075 * 15 / 23, rel=1e-3)
+    batch['hands_mask'][..., :] = 0               # a lost hand: no step counts, no NaN
+    assert float(steps.motion_loss(*_arms(late), batch, ones)) == 0.0
+
+
+def test_the_speed_and_motion_terms_train_and_are_logged(toy_data, tmp_path):
     run = str(tmp_path / 'run')
-    result = trainer.train(toy_data, run, config=tiny_config(tmp_path, loss={'speed': 100.0}),
-                           progress=False)
-    assert np.isfinite(result['losses']['speed']) and 'speed' in result['val']
-    assert all(r['speed'] != '' for r in log_rows(run)) and log_rows(run, 'val')[0]['speed']
+    result = trainer.train(toy_data, run, progress=False,
+                           config=tiny_config(tmp_path, loss={'speed': 100.0, 'motion': 50.0}))
+    for term in ('speed', 'motion'):
+        assert np.isfinite(result['losses'][term]) and term in result['val']
+        assert all(r[term] != '' for r in log_rows(run)) and log_rows(run, 'val')[0][term]
     with open(REPO / 'config' / 'train' / 'speed.yaml') as f:
         assert yaml.safe_load(f) == {'loss': {'speed': 100.0}}
 

@@ -44,6 +44,8 @@ loss:
   speed: 0.0                # L1 of the arm-speed profile (m/s, mean of the 6 arm joints and
                             # 42 hand keypoints per frame step): when the arms move, not where
                             # to; 0 = the paper's objective (config/train/speed.yaml)
+  motion: 0.0               # L1 of each window's mean arm speed (m/s): how much the arms
+                            # move, whenever they do; 0 = the paper's objective
 
 optimizer:                  # Adam for generator and discriminator
   lr: 0.0005

@@ -99,6 +99,8 @@ class StreamingFrontEnd:
     """
 
     def __init__(self, front_end):
+        self.front_end = front_end
+        self.deltas = front_end.deltas
         self.latency_samples = front_end.latency_samples
         self._mfcc = features.StreamingMFCC(front_end.deltas)
         self._prosody = None

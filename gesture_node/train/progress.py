@@ -22,7 +22,7 @@ import threading
 
 
 LOG_COLUMNS = ('iteration', 'wall_time', 'split', 'total', 'face', 'body', 'hands',
-               'adversarial', 'discriminator', 'speed')
+               'adversarial', 'discriminator', 'speed', 'motion')
 SHORT_NAMES = {'adversarial': 'adv', 'discriminator': 'D'}    # progress bar labels
 
 

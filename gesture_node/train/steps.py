@@ -35,11 +35,12 @@ def loss_scales(stats, units, device):
             for p in PARTS}
 
 
-def reconstruction_losses(outputs, batch, scales, speed=False):
+def reconstruction_losses(outputs, batch, scales, speed=False, motion=False):
     """
     Masked L2 (face) and L1 (body, hands) errors, each the mean over valid entries.
 
-    ``speed``: also the arm-speed term (:func:`speed_loss`), as ``losses['speed']``.
+    ``speed``: also the arm-speed term (:func:`speed_loss`), as ``losses['speed']``;
+    ``motion``: the amount-of-motion term (:func:`motion_loss`), as ``losses['motion']``.
     """
     losses = {}
     for part, prediction in zip(PARTS, outputs):
@@ -49,6 +50,8 @@ def reconstruction_losses(outputs, batch, scales, speed=False):
         losses[part] = (error * mask).sum() / mask.sum().clamp_min(1e-8)
     if speed:
         losses['speed'] = speed_loss(outputs[1], outputs[2], batch, scales)
+    if motion:
+        losses['motion'] = motion_loss(outputs[1], outputs[2], batch, scales)
     return losses
 
 
@@ -82,6 +85,24 @@ def speed_loss(body, hands, batch, scales):
     return (error * valid).sum() / valid.sum().clamp_min(1e-8)
 
 
+def motion_loss(body, hands, batch, scales):
+    """
+    L1 between the predicted and the target mean arm speed of each window (``loss.motion``).
+
+    Where the timing of a stroke is uncertain (a live model hears 133 ms ahead; the teacher's
+    strokes begin earlier), L1 on positions and on the speed profile both pay least for a
+    small, hedging motion. This term charges only how much the arms move in the window,
+    whenever they do.
+    """
+    valid = torch.cat([batch['body_mask'][:, ARM_CHANNELS], batch['hands_mask']],
+                      dim=1).amin(dim=1)
+    valid = torch.minimum(valid[:, 1:], valid[:, :-1])
+    count = valid.sum(dim=1).clamp_min(1e-8)
+    mean = [(arm_speed_profile(b, h, scales) * valid).sum(dim=1) / count
+            for b, h in ((body, hands), (batch['body'], batch['hands']))]
+    return (mean[0] - mean[1]).abs().mean()
+
+
 def weighted_total(losses, weights):
     """Sum of ``losses`` times their ``weights`` (config ``loss`` section)."""
     return sum(weights[k] * v for k, v in losses.items())
@@ -104,7 +125,8 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights):
     discriminator (GAN methods) and total (what the generator minimised).
     """
     face, body, hands = generator(batch['mfcc'])
-    rec = reconstruction_losses((face, body, hands), batch, scales, speed=weights['speed'] > 0)
+    rec = reconstruction_losses((face, body, hands), batch, scales, speed=weights['speed'] > 0,
+                                motion=weights.get('motion', 0) > 0)
     loss_g = weighted_total(rec, weights)
     losses = {k: v.item() for k, v in rec.items()}
     if discriminator is not None:
@@ -135,7 +157,8 @@ def validate(generator, data, stats, scales, weights, device, batch_size):
         for batch in data.batches(batch_size, shuffle=False, stats=stats):
             b = to_tensors(batch, device)
             losses = reconstruction_losses(generator(b['mfcc']), b, scales,
-                                           speed=weights['speed'] > 0)
+                                           speed=weights['speed'] > 0,
+                                           motion=weights.get('motion', 0) > 0)
             n = batch['mfcc'].shape[0]
             for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + float(value) * n
