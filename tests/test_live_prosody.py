@@ -37,7 +37,7 @@ def syllable_train():
     times = 0.7 + 0.3 * np.arange(24)
     accented = np.array([i % 3 == 1 for i in range(24)])
     peaks = times + np.where(accented, 1.6 * LENGTH, LENGTH) / 2    # envelope maxima
-    return syllables(times, accented, length=LENGTH), peaks, accented
+    return syllables(times, accented, length=LENGTH), times, peaks, accented
 
 
 def deadline_frames(n_samples):
@@ -48,20 +48,25 @@ def deadline_frames(n_samples):
     return k
 
 
-def test_each_syllable_is_counted_once_soon_after_its_peak():
-    x, peaks, accented = syllable_train()
+def test_each_syllable_is_counted_once_as_it_begins():
+    x, starts, peaks, accented = syllable_train()
     rows = live_prosody.channels(x)
     assert rows.shape == (features.num_frames(x.size), 4)
     marked = np.flatnonzero(rows[:, NUCLEUS])
-    assert rows[:, NUCLEUS].sum() == len(marked) == len(peaks)
-    late = marked / features.FPS - peaks
-    assert late.min() >= 0.0 and late.max() < 0.1          # never before it is heard
-    # emphatic: the accented syllables once 3 nuclei are known (the z-score needs them)
+    assert rows[:, NUCLEUS].sum() == len(marked) == len(starts)
+    late = marked / features.FPS - starts
+    assert late.min() >= -0.5 / features.FPS and late.max() < 0.05     # at its start frame
+    # each peak's emphasis comes after the peak; emphatic: the accented syllables once three
+    # peaks are known (the z-score needs them)
+    scored = np.flatnonzero(rows[:, EMPHASIS])
+    assert len(scored) == len(peaks) - 2
+    after = scored / features.FPS - peaks[2:]
+    assert after.min() >= 0.0 and after.max() < 0.1
     emphatic = np.flatnonzero(rows[:, EMPHATIC])
-    assert list(np.flatnonzero(np.isin(marked, emphatic))) == list(
+    assert list(np.flatnonzero(np.isin(scored, emphatic)) + 2) == list(
         np.flatnonzero(accented)[1:])
-    assert rows[emphatic, EMPHASIS].min() > rows[marked[3:], EMPHASIS][
-        ~np.isin(marked[3:], emphatic)].max()
+    assert rows[emphatic, EMPHASIS].min() > rows[scored[~np.isin(scored, emphatic)],
+                                                 EMPHASIS].max()
     speech = rows[:, SPEECH].astype(bool)
     times = np.arange(len(rows)) / features.FPS
     assert not speech[times < peaks[0]].any()
@@ -70,7 +75,7 @@ def test_each_syllable_is_counted_once_soon_after_its_peak():
 
 
 def test_a_row_never_depends_on_audio_past_its_deadline():
-    x, _, _ = syllable_train()
+    x = syllable_train()[0]
     whole = live_prosody.channels(x)
     for n in (16999, 33333, 50001, 70000):
         k = deadline_frames(n)
@@ -102,14 +107,14 @@ def test_streamed_rows_equal_the_offline_ones_exactly(speech, block):
 def test_silence_and_nan_give_no_syllable():
     assert not live_prosody.channels(np.zeros(32000)).any()
     assert live_prosody.channels(np.zeros(0)).shape == (0, 4)
-    x, _, _ = syllable_train()
+    x = syllable_train()[0]
     x[8000:12000] = np.nan
     rows = live_prosody.channels(x)
     assert np.isfinite(rows).all() and rows[:, NUCLEUS].sum() >= 20
 
 
 def test_the_live_front_end_adds_no_latency():
-    x, _, _ = syllable_train()
+    x = syllable_train()[0]
     live = front_end.FrontEnd('backward', prosody=True)
     assert live.live_prosody and live.dim == 32 and 'live prosody' in live.name
     assert live.latency_samples == features.mfcc_latency_samples('backward')
@@ -139,7 +144,7 @@ def test_a_live_model_reads_the_live_channels_and_streams(live_prosody_model, tm
     gesture_stream.GestureStream(model, mode='live')
     assert runtime.card_features_of(live_prosody_model) == 'mfcc+prosody'
     from gesture_node.bench import lookahead_curve
-    x, _, _ = syllable_train()
+    x = syllable_train()[0]
     wav = tmp_path / 'syllables.wav'
     audio_io.write_wav(wav, x.astype(np.float32), features.SAMPLE_RATE)
     rows = lookahead_curve.run_curve([live_prosody_model], [wav])['rows']

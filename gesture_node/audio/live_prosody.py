@@ -25,17 +25,22 @@ deltas), so the channels add no latency to the live front end.
 * Intensity: the 300-3000 Hz band level (dB) of 25 ms Hann windows centred every 10 ms on an
   absolute grid (sample 160 j), as :func:`prosody.intensity` measures it, smoothed by
   (1/4, 1/2, 1/4) over hops j-1..j+1 (one hop of delay instead of a centred Gaussian).
-* Nuclei: a causal peak picker with hysteresis (peaks and valleys that differ by at least
-  ``DIP_DB``). A peak is confirmed on the first hop that lies DIP_DB below it, when it also
-  rose DIP_DB from the valley before it, is within ``NUCLEUS_DB`` of the loud end (the highest
-  level of the last 3 s) and is ``NUCLEUS_GAP_HOPS`` after the last nucleus. A nucleus is
-  counted in the row of the frame whose deadline first covers its confirmation, typically
-  40-100 ms after its peak. There is no voicing test (a pitch tracker per hop would cost more
-  than the rest together), so noise bursts can pass for syllables.
+* Syllables: a causal peak picker with hysteresis (peaks and valleys that differ by at least
+  ``DIP_DB``). ``nucleus`` counts *rises*: the hop where the level has climbed DIP_DB over the
+  valley before it while within ``NUCLEUS_DB`` of the loud end (the highest level of the last
+  3 s), ``NUCLEUS_GAP_HOPS`` after the last rise. That is where a syllable's sound begins, as
+  soon as it can be told (on a synthetic syllable train, 0-33 ms after its start with frame
+  rounding), so a live model learns of a syllable before its peak, which is what a stroke
+  that ends on it needs. A peak is confirmed on the first hop that lies DIP_DB below it, when
+  it also rose DIP_DB from the valley before it, is loud enough and ``NUCLEUS_GAP_HOPS`` after
+  the last one; ``emphatic`` and ``emphasis`` come with that confirmation, typically 40-100 ms
+  after the peak. Every value lands in the row of the frame whose deadline first covers its
+  hop. There is no voicing test (a pitch tracker per hop would cost more than the rest
+  together), so noise bursts can pass for syllables.
 * Emphasis: the peak's level over the mean level of the speech of the 1 s before it, as a
-  z-score among the nuclei of the last 4 s (0 until there are 3); ``emphatic`` when it is above
-  ``PROMINENT_Z`` and above the previous nucleus if that came within 0.3 s (the one after it
-  is not heard yet).
+  z-score among the peaks of the last 4 s (0 until there are 3); ``emphatic`` when it is above
+  ``PROMINENT_Z`` and above the previous peak if that came within 0.3 s (the one after it is
+  not heard yet).
 * Speech: a hop within ``ACTIVITY_DB`` of the loud end in the last 0.3 s and a nucleus in the
   last 1 s.
 
@@ -78,7 +83,7 @@ _SCALE = 2.0 / (_WEIGHTS.sum() ** 2)
 
 def config():
     """Return the settings a model card records for a live model that reads these channels."""
-    return {'channels': list(prosody_features.CHANNELS), 'causal': True,
+    return {'channels': list(prosody_features.CHANNELS), 'causal': True, 'nucleus': 'rise',
             'hop_s': HOP / features.SAMPLE_RATE, 'dip_db': DIP_DB, 'nucleus_db': NUCLEUS_DB}
 
 
@@ -105,16 +110,27 @@ class _Detector:
         self.peak = (-np.inf, -1)          # (level, hop) of the highest level since the valley
         self.valley = np.inf
         self.last_nucleus = -10 ** 9       # hop of the last nucleus
+        self.last_rise = -10 ** 9          # hop of the last syllable rise
+        self.rise_marked = True            # the rise since the last valley has been counted
         self.last_active = -10 ** 9
         self.history = deque()             # (hop, level over speech, z) of recent nuclei
 
     def step(self, j, s):
-        """Take hop j's smoothed level; return (over_speech z, emphatic) of a nucleus, or None."""
+        """
+        Take hop j's smoothed level; return (rise, nucleus).
+
+        ``rise``: a syllable's level has just risen DIP_DB over the valley before it (loud
+        enough, NUCLEUS_GAP_HOPS after the last rise); ``nucleus``: (z, emphatic) of the peak
+        this hop confirmed, or None.
+        """
         self.levels.append(s)
         loud_end = max(self.levels)
         if s > loud_end - ACTIVITY_DB and loud_end > SILENCE_DB:
             self.last_active = j
         found = None
+        rise = False
+        if self.rising and not self.rise_marked and s - self.valley >= DIP_DB:
+            rise = self.step_rise(j, s, loud_end)
         if self.rising:
             if s > self.peak[0]:
                 self.peak = (s, j)
@@ -127,10 +143,21 @@ class _Detector:
         else:
             self.valley = min(self.valley, s)
             if s - self.valley >= DIP_DB:
-                self.rising, self.peak = True, (s, j)
+                self.rising, self.peak, self.rise_marked = True, (s, j), False
+                return self.step_rise(j, s, loud_end), found
         if self.rising and not np.isfinite(self.valley):
-            self.valley = s
-        return found
+            self.valley, self.rise_marked = s, False
+        return rise, found
+
+    def step_rise(self, j, s, loud_end):
+        """Count a rise at hop j once its level is loud enough too (see :meth:`step`)."""
+        if s < loud_end - NUCLEUS_DB or s <= SILENCE_DB:
+            return False          # rising out of silence: counted where it gets loud enough
+        self.rise_marked = True
+        if j - self.last_rise < NUCLEUS_GAP_HOPS:
+            return False
+        self.last_rise = j
+        return True
 
     def _nucleus(self, at, level, loud_end):
         recent = list(self.levels)[-SPEECH_HOPS:]
@@ -174,6 +201,7 @@ class StreamingLiveProsody:
         self._detector = _Detector()
         self._frame = 0                # next frame to emit
         self._row = np.zeros(4, np.float32)
+        self._peaks = 0                # nuclei confirmed in the current row
 
     def push(self, block):
         """Add samples; return the (k, 4) rows of the frames whose deadline they reach."""
@@ -215,7 +243,7 @@ class StreamingLiveProsody:
                 break
             self._row[3] = float(self._detector.speaking(target))
             rows.append(self._row)
-            self._row = np.zeros(4, np.float32)
+            self._row, self._peaks = np.zeros(4, np.float32), 0
             self._frame += 1
         return np.array(rows, np.float32).reshape(-1, 4)
 
@@ -224,13 +252,14 @@ class StreamingLiveProsody:
         first = j - (self._next_hop - len(self._raw))   # index of hop j in self._raw
         here, after = self._raw[first], self._raw[first + 1]
         before = here if self._previous_raw is None else self._previous_raw
-        found = self._detector.step(j, 0.25 * before + 0.5 * here + 0.25 * after)
+        rise, found = self._detector.step(j, 0.25 * before + 0.5 * here + 0.25 * after)
+        self._row[0] += float(rise)
         if found is not None:
             z, emphatic = found
             clip = prosody_features.EMPHASIS_CLIP
             emphasis = float(np.clip(z, -clip, clip)) / clip
-            self._row[2] = emphasis if self._row[0] == 0 else max(self._row[2], emphasis)
-            self._row[0] += 1.0
+            self._row[2] = emphasis if not self._peaks else max(self._row[2], emphasis)
+            self._peaks += 1
             self._row[1] = max(self._row[1], float(emphatic))
         self._previous_raw = here
         del self._raw[:first + 1]
