@@ -237,6 +237,25 @@ def test_live_capture_rows_and_stamps(speech):
     assert capture.overruns == capture.dropouts == 0
 
 
+def test_live_capture_computes_the_live_prosody_channels_for_a_model_that_reads_them(speech):
+    from gesture_node.audio import live_prosody
+    from gesture_node.audio.front_end import FrontEnd
+    _, audio = speech
+    x48 = resample(audio, 16000, 48000)
+    card, clock = FakeCard(), FakeClock()
+    capture = make_capture(card, clock, front_end=FrontEnd('backward', prosody=True))
+    assert capture.start()
+    out = feed_realtime(capture, card, clock, x48, clock.t, 48000, 960)
+    rows = np.concatenate([r for r, _ in out])
+    x16 = resample(x48[:len(x48) // 960 * 960], 48000, 16000)
+    assert rows.shape[1] == 32 and len(rows) >= features.num_frames(x16.size) - 4
+    np.testing.assert_allclose(rows[:, :28], features.mfcc(x16, 'backward')[:len(rows)],
+                               atol=2e-3)
+    channels = live_prosody.channels(x16)[:len(rows)]
+    # the streaming resampler differs from the offline one by ~1e-3: a threshold may tip
+    assert np.mean(rows[:, 28:] == channels) > 0.95 and rows[:, 28].sum() > 10
+
+
 def test_live_capture_without_adc_time_uses_arrival_bound(speech):
     """No ADC time: t0 = the latest possible capture time (delivery delay not known)."""
     _, audio = speech
