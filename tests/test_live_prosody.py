@@ -56,20 +56,22 @@ def test_each_syllable_is_counted_once_as_it_begins():
     assert rows[:, NUCLEUS].sum() == len(marked) == len(starts)
     late = marked / features.FPS - starts
     assert late.min() >= -0.5 / features.FPS and late.max() < 0.05     # at its start frame
-    # each peak's emphasis comes after the peak; emphatic: the accented syllables once three
-    # peaks are known (the z-score needs them)
+    # each syllable's emphasis comes 30 ms after its rise (from the third: the z-score needs
+    # three); emphatic: the accented syllables, once the first two (rising out of silence, they
+    # stand far over the speech before them) have left the 4 s of the z-scores
     scored = np.flatnonzero(rows[:, EMPHASIS])
-    assert len(scored) == len(peaks) - 2
-    after = scored / features.FPS - peaks[2:]
+    assert len(scored) == len(starts) - 2
+    after = scored / features.FPS - starts[2:]
     assert after.min() >= 0.0 and after.max() < 0.1
+    settled = starts[2:] > starts[1] + live_prosody.Z_HISTORY_S
     emphatic = np.flatnonzero(rows[:, EMPHATIC])
-    assert list(np.flatnonzero(np.isin(scored, emphatic)) + 2) == list(
-        np.flatnonzero(accented)[1:])
-    assert rows[emphatic, EMPHASIS].min() > rows[scored[~np.isin(scored, emphatic)],
-                                                 EMPHASIS].max()
+    assert set(emphatic) <= set(scored[settled])
+    assert list(np.isin(scored[settled], emphatic)) == list(accented[2:][settled])
+    plain = scored[settled & ~accented[2:]]
+    assert rows[emphatic, EMPHASIS].min() > rows[plain, EMPHASIS].max()
     speech = rows[:, SPEECH].astype(bool)
     times = np.arange(len(rows)) / features.FPS
-    assert not speech[times < peaks[0]].any()
+    assert not speech[times < starts[0]].any()
     assert speech[(times > peaks[0] + 0.1) & (times < peaks[-1])].all()
     assert not speech[times > peaks[-1] + 1.1].any()
 

@@ -31,16 +31,18 @@ deltas), so the channels add no latency to the live front end.
   3 s), ``NUCLEUS_GAP_HOPS`` after the last rise. That is where a syllable's sound begins, as
   soon as it can be told (on a synthetic syllable train, 0-33 ms after its start with frame
   rounding), so a live model learns of a syllable before its peak, which is what a stroke
-  that ends on it needs. A peak is confirmed on the first hop that lies DIP_DB below it, when
-  it also rose DIP_DB from the valley before it, is loud enough and ``NUCLEUS_GAP_HOPS`` after
-  the last one; ``emphatic`` and ``emphasis`` come with that confirmation, typically 40-100 ms
-  after the peak. Every value lands in the row of the frame whose deadline first covers its
-  hop. There is no voicing test (a pitch tracker per hop would cost more than the rest
+  that ends on it needs. Every value lands in the row of the frame whose deadline first covers
+  its hop. There is no voicing test (a pitch tracker per hop would cost more than the rest
   together), so noise bursts can pass for syllables.
-* Emphasis: the peak's level over the mean level of the speech of the 1 s before it, as a
-  z-score among the peaks of the last 4 s (0 until there are 3); ``emphatic`` when it is above
-  ``PROMINENT_Z`` and above the previous peak if that came within 0.3 s (the one after it is
-  not heard yet).
+* Emphasis, ``EMPHASIS_WAIT_HOPS`` (30 ms) after the rise: the highest level since the rise
+  over the mean level of the speech of the last 1 s, as a z-score among the syllables of the
+  last 4 s (0 until there are 3); ``emphatic`` when it is above ``PROMINENT_Z`` and above the
+  previous syllable's if that came within 0.3 s (the next one is not heard yet). The first
+  syllables of an utterance, rising out of silence, stand far over the speech before them and
+  weigh on the z-scores of the next 4 s. It does not
+  wait for the peak: the default model, run at 133 ms of lookahead on these channels, kept
+  its arm speed within 3 % of its exact output with emphasis 30 ms after the rise, and lost
+  6 % with emphasis at the peak's confirmation (40-100 ms after the peak); see the README.
 * Speech: a hop within ``ACTIVITY_DB`` of the loud end in the last 0.3 s and a nucleus in the
   last 1 s.
 
@@ -70,6 +72,7 @@ NUCLEUS_DB = 25.0              # nuclei are within this of the loud end
 ACTIVITY_DB = 35.0             # speech is within this of the loud end
 PROMINENT_Z = 0.5
 NUCLEUS_GAP_HOPS = 8           # 80 ms between nuclei
+EMPHASIS_WAIT_HOPS = 3         # emphasis: the highest level in the 30 ms after the rise
 Z_HISTORY_S = 4.0
 NEIGHBOUR_S = 0.3
 ACTIVE_HOLD_HOPS = 30          # speech: active within the last 0.3 s ...
@@ -102,7 +105,7 @@ def hop_levels(windows):
 
 
 class _Detector:
-    """The causal peak picker and running statistics, fed one smoothed hop level at a time."""
+    """The causal rise picker and running statistics, fed one smoothed hop level at a time."""
 
     def __init__(self):
         self.levels = deque(maxlen=LOUD_END_HOPS)
@@ -113,40 +116,44 @@ class _Detector:
         self.last_rise = -10 ** 9          # hop of the last syllable rise
         self.rise_marked = True            # the rise since the last valley has been counted
         self.last_active = -10 ** 9
-        self.history = deque()             # (hop, level over speech, z) of recent nuclei
+        self.history = deque()             # (hop, level over speech, z) of recent syllables
+        self.pending = None                # [rise hop, highest level since] awaiting emphasis
 
     def step(self, j, s):
         """
-        Take hop j's smoothed level; return (rise, nucleus).
+        Take hop j's smoothed level; return (rise, emphasis).
 
         ``rise``: a syllable's level has just risen DIP_DB over the valley before it (loud
-        enough, NUCLEUS_GAP_HOPS after the last rise); ``nucleus``: (z, emphatic) of the peak
-        this hop confirmed, or None.
+        enough, NUCLEUS_GAP_HOPS after the last rise); ``emphasis``: (z, emphatic) of the
+        syllable that rose EMPHASIS_WAIT_HOPS ago, or None.
         """
         self.levels.append(s)
         loud_end = max(self.levels)
         if s > loud_end - ACTIVITY_DB and loud_end > SILENCE_DB:
             self.last_active = j
-        found = None
         rise = False
         if self.rising and not self.rise_marked and s - self.valley >= DIP_DB:
             rise = self.step_rise(j, s, loud_end)
         if self.rising:
             if s > self.peak[0]:
                 self.peak = (s, j)
-            level, at = self.peak
-            if level - s >= DIP_DB and level - self.valley >= DIP_DB:
-                if (level >= loud_end - NUCLEUS_DB and level > SILENCE_DB
-                        and at - self.last_nucleus >= NUCLEUS_GAP_HOPS):
-                    found = self._nucleus(at, level, loud_end)
+            if self.peak[0] - s >= DIP_DB and self.peak[0] - self.valley >= DIP_DB:
                 self.rising, self.valley = False, s
         else:
             self.valley = min(self.valley, s)
             if s - self.valley >= DIP_DB:
                 self.rising, self.peak, self.rise_marked = True, (s, j), False
-                return self.step_rise(j, s, loud_end), found
+                rise = self.step_rise(j, s, loud_end)
         if self.rising and not np.isfinite(self.valley):
             self.valley, self.rise_marked = s, False
+        if rise:
+            self.pending = [j, s]
+        found = None
+        if self.pending is not None:
+            self.pending[1] = max(self.pending[1], s)
+            if j - self.pending[0] >= EMPHASIS_WAIT_HOPS:
+                found = self._emphasis(self.pending[0], self.pending[1], loud_end)
+                self.pending = None
         return rise, found
 
     def step_rise(self, j, s, loud_end):
@@ -156,10 +163,10 @@ class _Detector:
         self.rise_marked = True
         if j - self.last_rise < NUCLEUS_GAP_HOPS:
             return False
-        self.last_rise = j
+        self.last_rise = self.last_nucleus = j
         return True
 
-    def _nucleus(self, at, level, loud_end):
+    def _emphasis(self, at, level, loud_end):
         recent = list(self.levels)[-SPEECH_HOPS:]
         speech = [v for v in recent if v > loud_end - ACTIVITY_DB]
         over = level - (float(np.mean(speech)) if speech else level)
@@ -174,7 +181,6 @@ class _Detector:
         previous = self.history[-2] if len(self.history) >= 2 else None
         emphatic = z > PROMINENT_Z and (
             previous is None or at - previous[0] >= NEIGHBOUR_S * 100 or z > previous[2])
-        self.last_nucleus = at
         return z, emphatic
 
     def speaking(self, j):
