@@ -65,13 +65,13 @@ HOP = 160                      # samples: 10 ms
 WINDOW = 400                   # samples: 25 ms
 HALF = WINDOW // 2
 LOUD_END_HOPS = 300            # the loud end: the highest level of the last 3 s
-SPEECH_HOPS = 100              # a peak's level is taken over the speech of the last 1 s
+SPEECH_HOPS = 100              # a syllable's level is taken over the speech of the last 1 s
 BAND_HZ = (300.0, 3000.0)
 DIP_DB = 2.0                   # peaks and valleys differ by this
-NUCLEUS_DB = 25.0              # nuclei are within this of the loud end
+NUCLEUS_DB = 25.0              # a syllable's rise is within this of the loud end
 ACTIVITY_DB = 35.0             # speech is within this of the loud end
 PROMINENT_Z = 0.5
-NUCLEUS_GAP_HOPS = 8           # 80 ms between nuclei
+NUCLEUS_GAP_HOPS = 8           # 80 ms between rises
 EMPHASIS_WAIT_HOPS = 3         # emphasis: the highest level in the 30 ms after the rise
 Z_HISTORY_S = 4.0
 NEIGHBOUR_S = 0.3
@@ -87,7 +87,8 @@ _SCALE = 2.0 / (_WEIGHTS.sum() ** 2)
 def config():
     """Return the settings a model card records for a live model that reads these channels."""
     return {'channels': list(prosody_features.CHANNELS), 'causal': True, 'nucleus': 'rise',
-            'hop_s': HOP / features.SAMPLE_RATE, 'dip_db': DIP_DB, 'nucleus_db': NUCLEUS_DB}
+            'hop_s': HOP / features.SAMPLE_RATE, 'dip_db': DIP_DB, 'nucleus_db': NUCLEUS_DB,
+            'emphasis_wait_s': EMPHASIS_WAIT_HOPS * HOP / features.SAMPLE_RATE}
 
 
 def last_hop(frame):
@@ -201,13 +202,13 @@ class StreamingLiveProsody:
         self._buffer = np.zeros(HALF)
         self._received = 0
         self._next_hop = 0             # next hop whose raw level is to be measured
-        self._raw = []                 # raw levels of hops not yet smoothed (at most 2)
+        self._raw = []                 # raw levels of the hops measured, not yet smoothed
         self._smoothed = 0             # next hop to smooth and detect on
         self._previous_raw = None
         self._detector = _Detector()
         self._frame = 0                # next frame to emit
         self._row = np.zeros(4, np.float32)
-        self._peaks = 0                # nuclei confirmed in the current row
+        self._scored = 0               # syllables whose emphasis is in the current row
 
     def push(self, block):
         """Add samples; return the (k, 4) rows of the frames whose deadline they reach."""
@@ -238,10 +239,7 @@ class StreamingLiveProsody:
             self._buffer = self._buffer[keep - self._start:]
             self._start = keep
         rows = []
-        frames_end = n_frames
-        while True:
-            if frames_end is not None and self._frame >= frames_end:
-                break
+        while n_frames is None or self._frame < n_frames:
             target = last_hop(self._frame)
             while self._smoothed <= target and self._smoothed + 1 < self._next_hop:
                 self._detect_hop()
@@ -249,7 +247,7 @@ class StreamingLiveProsody:
                 break
             self._row[3] = float(self._detector.speaking(target))
             rows.append(self._row)
-            self._row, self._peaks = np.zeros(4, np.float32), 0
+            self._row, self._scored = np.zeros(4, np.float32), 0
             self._frame += 1
         return np.array(rows, np.float32).reshape(-1, 4)
 
@@ -264,8 +262,8 @@ class StreamingLiveProsody:
             z, emphatic = found
             clip = prosody_features.EMPHASIS_CLIP
             emphasis = float(np.clip(z, -clip, clip)) / clip
-            self._row[2] = emphasis if not self._peaks else max(self._row[2], emphasis)
-            self._peaks += 1
+            self._row[2] = emphasis if not self._scored else max(self._row[2], emphasis)
+            self._scored += 1
             self._row[1] = max(self._row[1], float(emphatic))
         self._previous_raw = here
         del self._raw[:first + 1]
