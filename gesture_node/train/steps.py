@@ -69,6 +69,13 @@ def arm_speed_profile(body, hands, scales):
     return (step.pow(2).sum(dim=2) + 1e-10).sqrt().mean(dim=1) * frames.FPS
 
 
+def _arm_steps_valid(batch):
+    """(B, T - 1) 1 where every arm and hand target is valid on both frames of a step."""
+    valid = torch.cat([batch['body_mask'][:, ARM_CHANNELS], batch['hands_mask']],
+                      dim=1).amin(dim=1)
+    return torch.minimum(valid[:, 1:], valid[:, :-1])
+
+
 def speed_loss(body, hands, batch, scales):
     """
     L1 between the predicted and the target arm-speed profiles (``loss.speed``).
@@ -77,9 +84,7 @@ def speed_loss(body, hands, batch, scales):
     direction and size are the teacher's free choices; position L1 weighs both alike, this term
     only the first. Frame steps where an arm or hand target is masked out do not count.
     """
-    valid = torch.cat([batch['body_mask'][:, ARM_CHANNELS], batch['hands_mask']],
-                      dim=1).amin(dim=1)
-    valid = torch.minimum(valid[:, 1:], valid[:, :-1])
+    valid = _arm_steps_valid(batch)
     error = (arm_speed_profile(body, hands, scales)
              - arm_speed_profile(batch['body'], batch['hands'], scales)).abs()
     return (error * valid).sum() / valid.sum().clamp_min(1e-8)
@@ -94,9 +99,7 @@ def motion_loss(body, hands, batch, scales):
     small, hedging motion. This term charges only how much the arms move in the window,
     whenever they do.
     """
-    valid = torch.cat([batch['body_mask'][:, ARM_CHANNELS], batch['hands_mask']],
-                      dim=1).amin(dim=1)
-    valid = torch.minimum(valid[:, 1:], valid[:, :-1])
+    valid = _arm_steps_valid(batch)
     count = valid.sum(dim=1).clamp_min(1e-8)
     mean = [(arm_speed_profile(b, h, scales) * valid).sum(dim=1) / count
             for b, h in ((body, hands), (batch['body'], batch['hands']))]
@@ -126,7 +129,7 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights):
     """
     face, body, hands = generator(batch['mfcc'])
     rec = reconstruction_losses((face, body, hands), batch, scales, speed=weights['speed'] > 0,
-                                motion=weights.get('motion', 0) > 0)
+                                motion=weights['motion'] > 0)
     loss_g = weighted_total(rec, weights)
     losses = {k: v.item() for k, v in rec.items()}
     if discriminator is not None:
@@ -158,7 +161,7 @@ def validate(generator, data, stats, scales, weights, device, batch_size):
             b = to_tensors(batch, device)
             losses = reconstruction_losses(generator(b['mfcc']), b, scales,
                                            speed=weights['speed'] > 0,
-                                           motion=weights.get('motion', 0) > 0)
+                                           motion=weights['motion'] > 0)
             n = batch['mfcc'].shape[0]
             for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + float(value) * n
