@@ -44,6 +44,8 @@ COMMANDS = {
     'train': ('gesture_node.train.cli', 'train a model on a clip folder'),
     'export': ('gesture_node.train.cli', 'export a training run to NAME.onnx + NAME.json',
                'add_export_arguments', 'export_main'),
+    'make-live': ('gesture_node.model.windowed',
+                  'offline model -> windowed live model for microphones (no training)'),
     'evaluate': ('gesture_node.evaluate.evaluation', 'metrics table of a model on held-out clips'),
     'bench': ('gesture_node.bench.cli', 'speed and memory benchmarks (JSON)'),
     'dataset': {

@@ -159,6 +159,31 @@ def _with_deltas(static, base, first, stop, deltas='centered'):
     return np.concatenate([static[first - base:stop - base], delta], axis=1).astype(np.float32)
 
 
+def centred_deltas_in_window(rows):
+    """
+    Backward-delta rows of consecutive frames -> the same rows with centred deltas.
+
+    A backward delta is the centred one two frames later (the same slope over the same five
+    frames), so row j takes the delta of row j + 2. The window's last two rows have no such
+    row: their deltas are computed from the static columns with the window's last frame
+    replicated past its end, as the offline features do at the end of a clip. Columns after
+    the 28 MFCC columns (the prosody channels) pass through. This is the input of a windowed
+    live model (:mod:`gesture_node.model.runtime`): the paper's centred deltas, from rows that
+    never waited for future audio. A window that starts at frame 0 or ends at a clip's last
+    frame equals the offline centred features there.
+    """
+    rows = np.asarray(rows, np.float32)
+    out = rows.copy()
+    n = len(rows)
+    first = max(0, n - DELTA_WIDTH)
+    out[:first, N_STATIC:FEATURE_DIM] = rows[DELTA_WIDTH:, N_STATIC:FEATURE_DIM]
+    if n:
+        static = rows[:, :N_STATIC].astype(np.float64)
+        edge = np.clip(np.arange(first - DELTA_WIDTH, n + DELTA_WIDTH), 0, n - 1)
+        out[first:, N_STATIC:FEATURE_DIM] = _deltas(static[edge])
+    return out
+
+
 def _check_audio(x, what='audio'):
     x = np.asarray(x)
     if x.ndim != 1:

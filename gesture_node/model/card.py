@@ -31,6 +31,11 @@ Fields (all required):
 * ``model_config`` (model.ModelConfig.to_dict()), ``receptive_field``, ``pooling_factor``,
 * ``lookahead`` (optional, default ``receptive_field``): the frames of future input an output
   frame depends on; a live model's is small and is the least lookahead it can stream with,
+* ``windowed`` (optional, default false): a live model whose network is the symmetric one, run
+  once per output frame on its own window that ends ``lookahead`` frames after it
+  (:meth:`gesture_node.model.runtime.GestureModel.run_features`); it reads backward-delta rows
+  and turns them into centred deltas inside each window
+  (:func:`gesture_node.audio.features.centred_deltas_in_window`),
 * ``onnx_sha256``: the hash of the ONNX file this card describes,
 * ``training`` (free-form: data and how it was made, iterations, wall time) and ``metrics``.
 
@@ -97,6 +102,11 @@ def is_live(card):
     return card_lookahead(card) < int(card['receptive_field'])
 
 
+def is_windowed(card):
+    """Tell whether a card's live model computes each frame from its own window."""
+    return bool(card.get('windowed', False))
+
+
 def output_dims():
     """Size of each decoder's output vector."""
     return {'face': frames.FACE_DIM, 'body': frames.BODY_DIM, 'hands': frames.HANDS_DIM}
@@ -154,7 +164,7 @@ def card_path(onnx_path):
 
 def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
               input_normalization, output_normalization, training=None, metrics=None,
-              lookahead=None, deltas='centered', prosody=False):
+              lookahead=None, deltas='centered', prosody=False, windowed=False):
     """Assemble a card dict (normalisations as to_dict() dicts or objects with one)."""
     def as_dict(n):
         return n.to_dict() if hasattr(n, 'to_dict') else dict(n)
@@ -172,6 +182,7 @@ def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
         'receptive_field': int(receptive_field),
         'pooling_factor': int(pooling_factor),
         'lookahead': int(receptive_field if lookahead is None else lookahead),
+        'windowed': bool(windowed),
         'onnx_sha256': str(onnx_sha256),
         'training': dict(training or {}),
         'metrics': dict(metrics or {}),
@@ -242,6 +253,13 @@ def check_card(card, where):
             or not 0 <= lookahead <= card['receptive_field']):
         raise GestureError(f'{where}: lookahead must be an integer in 0..receptive_field '
                            f'({card["receptive_field"]}), not {lookahead!r}')
+    windowed = card.get('windowed', False)
+    if not isinstance(windowed, bool):
+        raise GestureError(f'{where}: windowed must be true or false, not {windowed!r}')
+    if windowed and (lookahead >= card['receptive_field'] or deltas != 'backward'):
+        raise GestureError(f'{where}: a windowed model is a live one: it needs a lookahead '
+                           f'below receptive_field ({card["receptive_field"]}) and backward '
+                           f'deltas, not lookahead {lookahead} and {deltas} deltas')
     for key in ('model_config', 'training', 'metrics'):
         if not isinstance(card[key], dict):
             raise GestureError(f'{where}: {key} must be a JSON object')

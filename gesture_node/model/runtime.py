@@ -196,6 +196,7 @@ class GestureModel:
         self.deltas = card_mod.card_deltas(card)
         self.front_end = card_mod.card_front_end(card)
         self.live = card_mod.is_live(card)
+        self.windowed = card_mod.is_windowed(card)
         self.input_normalizer = features.FeatureNormalizer.from_dict(card['input_normalization'])
         self.input_dim = len(self.input_normalizer.mean)
         if self.input_dim != self.front_end.dim:
@@ -287,6 +288,51 @@ class GestureModel:
                              for name, o in zip(OUTPUT_NAMES, parts))
         return np.clip(face, 0.0, 1.0), body, hands
 
+    def run_features(self, rows, chunk_frames=None):
+        """
+        Raw feature rows (:meth:`features`) -> face, body, hands in physical units, unsmoothed.
+
+        The network on the normalised rows (:meth:`run_normalized`), or for a windowed live
+        model every frame from its own window (:meth:`run_windowed`).
+        """
+        rows = self._check_features(rows, 'audio features')
+        if self.windowed:
+            return self.run_windowed(rows, 0, len(rows))
+        return self.run_normalized(self.input_normalizer.apply(rows), chunk_frames)
+
+    def run_windowed(self, rows, first, stop, base=0):
+        """
+        Frames [first, stop) of a windowed live model, from raw rows: ``rows[i]`` is frame
+        ``base + i`` (``base`` on the pooling grid) and the last row is the newest there is.
+
+        Frame t comes from one network run on the window that starts on the pooling grid at
+        least ``receptive_field`` frames before it and ends ``lookahead`` frames after it (or
+        at the last row), its deltas made centred (features.centred_deltas_in_window). The
+        frame therefore depends on no audio past its lookahead, and a stream that has the
+        rows up to t + lookahead computes the same frame as the offline run.
+        """
+        r, p, ahead = self.receptive_field, self.pooling_factor, self.lookahead
+        if base % p or not base <= first <= stop <= base + len(rows):
+            raise GestureError(f'run_windowed: frames [{first}, {stop}) are not in rows '
+                               f'[{base}, {base + len(rows)}) starting on the pooling grid')
+        end = base + len(rows)
+        columns = ([], [], [])
+        if first < stop and max(0, first - r) // p * p < base:
+            raise GestureError(f'run_windowed: frame {first} needs rows from '
+                               f'{max(0, first - r) // p * p}, the first is {base}')
+        for t in range(first, stop):
+            a = max(0, t - r) // p * p
+            b = min(end, t + ahead + 1)
+            window = features.centred_deltas_in_window(rows[a - base:b - base])
+            outputs = self._run_window(self.input_normalizer.apply(window).astype(np.float32))
+            for column, o in zip(columns, outputs):
+                column.append(o[t - a])
+        dims = [len(self.output_normalizers[name]) for name in OUTPUT_NAMES]
+        face, body, hands = (self.output_normalizers[name].invert(
+            np.array(column, np.float32).reshape(len(column), dim))
+            for name, column, dim in zip(OUTPUT_NAMES, columns, dims))
+        return np.clip(face, 0.0, 1.0), body, hands
+
     def generate(self, mfcc, chunk_frames=None, sigma=SMOOTHING_SIGMA, on_skeleton=True):
         """
         Raw (T, 28) features (32 with prosody: :meth:`features`) -> a GestureSequence of T frames.
@@ -295,7 +341,7 @@ class GestureModel:
         bone is set to the canonical skeleton's length (skeleton.constrain_to_skeleton).
         """
         mfcc = self._check_features(mfcc, 'audio features')
-        face, body, hands = self.run_normalized(self.input_normalizer.apply(mfcc), chunk_frames)
+        face, body, hands = self.run_features(mfcc, chunk_frames)
         seq = frames.GestureSequence.from_decoder_vectors(
             face, smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma))
         if on_skeleton:

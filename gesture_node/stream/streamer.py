@@ -24,7 +24,10 @@ and emits every frame ``t`` with ``t + lookahead`` frames of audio available. Wh
 output equals :meth:`GestureModel.generate`'s to float precision; a shorter lookahead trades that
 exactness for latency (the frames near the window's end see zero padding instead of future audio).
 A live model (its card's ``lookahead`` far below its past context R) is exact from its own
-lookahead on, and refuses a shorter one, naming its minimum.
+lookahead on, and refuses a shorter one, naming its minimum. A windowed live model computes
+every frame from its own window ending its card's lookahead after it
+(:meth:`GestureModel.run_windowed`), whatever the stream's lookahead and however the rows
+arrive; the buffer then keeps the raw rows, which each window turns into its input.
 
 Smoothing (σ = 1.5 frames on body, head rotation and hands; never the face):
 
@@ -108,7 +111,7 @@ class StreamingGenerator:
             raise GestureError(minimum_lookahead_message(model, self.lookahead))
         self.smoothing_mode = smoothing_mode
         self.on_skeleton = on_skeleton
-        self._buffer = np.zeros((0, model.input_dim), np.float32)  # normalised features
+        self._buffer = np.zeros((0, model.input_dim), np.float32)  # normalised (windowed: raw)
         self._buffer_start = 0       # absolute index of _buffer[0], a multiple of self.pooling
         self._available = 0          # features received so far
         self._next = 0               # next raw frame to compute
@@ -137,8 +140,9 @@ class StreamingGenerator:
         if not np.all(np.isfinite(rows)):
             raise GestureError('streaming generator: NaN or inf in the audio features')
         if len(rows):
-            normalised = self.model.input_normalizer.apply(rows).astype(np.float32)
-            self._buffer = np.concatenate([self._buffer, normalised])
+            if not self.model.windowed:
+                rows = self.model.input_normalizer.apply(rows).astype(np.float32)
+            self._buffer = np.concatenate([self._buffer, rows])
             self._available += len(rows)
         return self._advance(self._available - self.lookahead, final=False)
 
@@ -176,6 +180,13 @@ class StreamingGenerator:
     def _compute(self, start, end, final):
         """Run the network on the window covering raw frames [start, end)."""
         r, p = self.receptive_field, self.pooling
+        if self.model.windowed:
+            t0 = time.perf_counter()
+            face, body, hands = self.model.run_windowed(self._buffer, start, end,
+                                                        self._buffer_start)
+            self.hop_seconds.append(time.perf_counter() - t0)
+            self._next = end
+            return StreamedFrames(start, face, body, hands)
         window_start = max(0, start - r) // p * p
         window_end = self._available if final else min(self._available, end + r)
         x = self._buffer[window_start - self._buffer_start:window_end - self._buffer_start]

@@ -1,0 +1,115 @@
+# Copyright 2026 gesture_node contributors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``gesture make-live``: a windowed live model from an offline (symmetric) one, no training.
+
+The network and its weights stay as they are (the ONNX file is copied byte for byte). What
+changes is the card, and with it how the model runs (card ``windowed``):
+
+* every output frame t is computed from its own window, from the pooling grid at least R
+  frames before t to ``lookahead`` frames after it, so no frame depends on audio past its
+  lookahead, and a stream computes the same frames as the offline run;
+* the rows are the live front end's: backward-delta MFCC (no wait past the 64 ms analysis
+  window), and for a network that reads the prosody channels the causal ones of
+  :mod:`gesture_node.audio.live_prosody`. Inside each window the deltas are made centred again
+  (:func:`gesture_node.audio.features.centred_deltas_in_window`): the window's last frame is
+  treated as the end of a clip, as the network has seen at the end of every training clip.
+
+A frame is due lookahead + 64 ms after its audio (197 ms at the bundled 2 frames). Each frame
+is one network run on a window of R + lookahead + 1 to R + lookahead + P frames.
+"""
+
+import datetime
+import os
+import shutil
+
+from gesture_node import frames
+from gesture_node.errors import GestureError
+from gesture_node.model import card as card_mod
+from gesture_node.stream import streamer
+
+DEFAULT_LOOKAHEAD_MS = 2000.0 / 15     # 2 frames: 133 ms
+
+
+def windowed_card(card, lookahead, name):
+    """Return the card of the windowed live model made from ``card`` with ``lookahead`` frames."""
+    where = card.get('name', 'model')
+    if card_mod.is_live(card):
+        raise GestureError(f'make-live: {where} is already a live model (lookahead '
+                           f'{card_mod.card_lookahead(card)} of {card["receptive_field"]} '
+                           f'frames); start from an offline model')
+    if card_mod.card_deltas(card) != 'centered':
+        raise GestureError(f'make-live: {where} reads {card_mod.card_deltas(card)} deltas; '
+                           f'a windowed model needs a network trained on centred deltas')
+    receptive_field = int(card['receptive_field'])
+    if not 0 <= lookahead < receptive_field:
+        raise GestureError(f'make-live: the lookahead must be 0 to {receptive_field - 1} '
+                           f'frames ({(receptive_field - 1) * 1000 / frames.FPS:.0f} ms) for '
+                           f'{where}, not {lookahead}')
+    prosody = 'prosody' in card['features']
+    new = dict(card)
+    new.update({
+        'name': str(name),
+        'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
+        'features': card_mod.feature_config('backward', prosody),
+        'lookahead': int(lookahead),
+        'windowed': True,
+        'training': {**card['training'],
+                     'windowed_from': {'model': card['name'], 'onnx_sha256': card['onnx_sha256'],
+                                       'lookahead_frames': int(lookahead)}},
+        'metrics': {},
+    })
+    card_mod.check_card(new, f'{name}.json')
+    return new
+
+
+def make_live(source, output, lookahead_ms=DEFAULT_LOOKAHEAD_MS, name=None):
+    """Write ``output`` (NAME.onnx + NAME.json), the windowed live model of ``source``."""
+    output = os.fspath(output)
+    if not output.endswith('.onnx'):
+        raise GestureError(f'make-live: the output must end in .onnx, not {output!r}')
+    if os.path.abspath(output) == os.path.abspath(os.fspath(source)):
+        raise GestureError('make-live: the output would overwrite its source')
+    card, _ = card_mod.load_model_files(source)
+    lookahead = streamer.lookahead_frames_from_ms(lookahead_ms)
+    name = name or os.path.splitext(os.path.basename(output))[0]
+    new = windowed_card(card, lookahead, name)
+    os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
+    tmp = f'{output}.tmp'
+    shutil.copyfile(source, tmp)
+    os.replace(tmp, output)
+    card_mod.write_card(card_mod.card_path(output), new)
+    return new
+
+
+def add_arguments(parser):
+    """Options of ``gesture make-live``."""
+    parser.add_argument('model', help='offline model (NAME.onnx with its card) to run live')
+    parser.add_argument('-o', '--output', required=True, help='the live model, NAME.onnx')
+    parser.add_argument('--lookahead-ms', type=float, default=DEFAULT_LOOKAHEAD_MS,
+                        help='future audio each frame waits for, rounded up to whole frames '
+                             '(default 133 ms: 2 frames; a frame is due this + 64 ms after '
+                             'its audio)')
+    parser.add_argument('--name', help="the card's name (default: the output's file name)")
+
+
+def main(args):
+    """Run ``gesture make-live``."""
+    card = make_live(args.model, args.output, args.lookahead_ms, args.name)
+    ms = card['lookahead'] * 1000.0 / frames.FPS
+    print(f'{args.output}: windowed live model of {args.model}, lookahead {card["lookahead"]} '
+          f'frames ({ms:.0f} ms; due {ms + 64:.0f} ms after its audio), card '
+          f'{card_mod.card_path(args.output)}')
+    return 0
