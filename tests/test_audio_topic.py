@@ -160,14 +160,27 @@ def audio_msgs():
 
 def expected_rows(speech, coding, rate, channels=1, deltas=None):
     """
-    Return the offline MFCC of what tests/publish_audio.py sends (its S16LE samples).
+    Return the offline rows of what tests/publish_audio.py sends (its S16LE samples).
 
-    ``deltas`` default: what the node computes by default ('auto': the bundled live model's).
+    ``deltas`` default: what the node computes by default (deltas and features 'auto': what the
+    bundled live model reads); given, plain MFCC with those deltas.
     """
     x, file_rate = soundfile.read(str(speech), dtype='float32', always_2d=True)
     q = (np.clip(resample(x.mean(axis=1), file_rate, rate), -1.0, 1.0) * 32767.0).astype('<i2')
-    deltas = runtime.resolve_deltas('auto') if deltas is None else deltas
-    return features.mfcc(resample(q.astype(np.float32) / 32768.0, rate, 16000), deltas)
+    audio = resample(q.astype(np.float32) / 32768.0, rate, 16000)
+    if deltas is None:
+        return runtime.resolve_live_front_end('auto', 'auto').compute(audio)
+    return features.mfcc(audio, deltas)
+
+
+def assert_rows_match(rows, expected):
+    """MFCC columns within 1e-3; the live prosody channels (if any) on nearly every row."""
+    assert rows.shape == expected.shape
+    mfcc = features.FEATURE_DIM
+    np.testing.assert_allclose(rows[:, :mfcc], expected[:, :mfcc], atol=1e-3)
+    if expected.shape[1] > mfcc:
+        same = np.isclose(rows[:, mfcc:], expected[:, mfcc:], atol=1e-3).all(axis=1)
+        assert same.mean() > 0.95 and expected[:, mfcc].sum() > 5
 
 
 def publish(speech, env, tmp_path, *args, mfcc=None):
@@ -185,7 +198,7 @@ def received_rows(collector, expected, process):
     def count():
         return sum(m.height for m in collector.received())
     wait_until(lambda: count() >= expected or not process.alive(), UP_S, step=0.1)
-    return [messages.image_to_mfcc(m, 28) for m in collector.received()]
+    return [messages.image_to_mfcc(m) for m in collector.received()]
 
 
 def check_stamps(blocks, t0):
@@ -218,7 +231,7 @@ def test_launch_wave_16k_into_the_simulated_robot(audio_msgs, domain, tmp_path):
           f'(expected {len(expected)}), gesture/body {len(body.received())}, node: '
           f'{values(diagnostics.last_status())}')
     assert rows.shape == expected.shape, (values(diagnostics.last_status()), out[-3000:])
-    np.testing.assert_allclose(rows, expected, atol=1e-3)
+    assert_rows_match(rows, expected)
     check_stamps(blocks, blocks[0][1])
     assert '[audio_topic]: audio: wave S16LE 1 ch 16000 Hz (from audio_info)' in out
 
@@ -237,8 +250,7 @@ def test_run_stamped_stereo_44k(audio_msgs, domain, tmp_path):
         node.stop_cleanly()
     t0 = float(out.split('first stamp ')[1].split()[0])
     rows = np.concatenate([r for r, _ in blocks])
-    assert rows.shape == expected.shape
-    np.testing.assert_allclose(rows, expected, atol=1e-3)
+    assert_rows_match(rows, expected)
     check_stamps(blocks, t0)
 
 

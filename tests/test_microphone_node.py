@@ -41,6 +41,7 @@ from sensor_msgs.msg import Image
 import yaml
 
 from audio_helpers import best_alignment, private_pulseaudio, speech_wav
+from gesture_node.audio import features
 from gesture_node.audio.front_end import FrontEnd
 from gesture_node.audio.io import load_audio
 from gesture_node.errors import GestureError
@@ -86,7 +87,7 @@ def rows_and_stamps(msgs):
     """Concatenate audio/mfcc messages: (rows, per-row stamps)."""
     rows, stamps = [], []
     for msg in msgs:
-        r, t = messages.image_to_mfcc(msg, 28)
+        r, t = messages.image_to_mfcc(msg)
         rows.append(r)
         stamps.append(t + np.arange(len(r)) / 15.0)
     return np.concatenate(rows), np.concatenate(stamps)
@@ -127,7 +128,11 @@ def test_published_mfcc_matches_the_played_speech(ros_context, pulse, speech, mo
     reference = load_audio(speech)[0]
     # deltas 'auto' (the default): those of the bundled live model, backward
     assert node.capture.mfcc.deltas == runtime.resolve_deltas('auto') == 'backward'
-    r, lag, shift, per_column = best_alignment(rows, reference, deltas='backward')
+    # features 'auto': what the bundled live model reads, the MFCC and the live prosody channels
+    assert rows.shape[1] == runtime.resolve_live_front_end('auto', 'auto').dim == 32
+    assert rows[:, features.FEATURE_DIM].sum() > 5           # syllables counted
+    r, lag, shift, per_column = best_alignment(rows[:, :features.FEATURE_DIM], reference,
+                                               deltas='backward')
     assert r > 0.9, np.round(per_column, 2)
     # stamps are on the ROS clock: the speech starts shortly after paplay was started
     offset = stamps[lag] + shift / 16000.0 - played_at

@@ -169,8 +169,9 @@ def centred_deltas_in_window(rows):
     replicated past its end, as the offline features do at the end of a clip. Columns after
     the 28 MFCC columns (the prosody channels) pass through. This is the input of a windowed
     live model (:mod:`gesture_node.model.runtime`): the paper's centred deltas, from rows that
-    never waited for future audio. A window that starts at frame 0 or ends at a clip's last
-    frame equals the offline centred features there.
+    never waited for future audio. The rows equal the offline centred features of the audio
+    heard up to the window's last frame, if the window starts at frame 0 or has at least four
+    rows (its windows have R + lookahead + 1 or more).
     """
     rows = np.asarray(rows, np.float32)
     out = rows.copy()

@@ -96,7 +96,7 @@ def _speech_keys(sequences, clips):
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):
     """Return the rows of one model: one per lookahead, then ``exact``."""
     inputs = [model.features(c.audio) for c in clips]
-    exact_raw = [model.run_normalized(model.input_normalizer.apply(x))[1] for x in inputs]
+    exact_raw = [model.run_features(x)[1] for x in inputs]
     rows = []
     for frames_ahead in lookaheads:
         row = {'model': model.name, 'lookahead_ms': round(streamer.frames_to_ms(frames_ahead), 1),

@@ -136,7 +136,9 @@ def run_node_bench(quick=True, model=None, speech=None, seconds=None, env_overri
         _, long = ros_graph.write_speech(tmp, samples, START_TIMEOUT_S + WARMUP_S + seconds
                                          + 10.0)
         deltas = runtime.card_deltas_of(model_path)
-        commands = {'microphone': node_command('microphone', device='pulse', deltas=deltas),
+        commands = {'microphone': node_command('microphone', device='pulse', deltas=deltas,
+                                               features=runtime.card_live_features_of(
+                                                   model_path)),
                     'gesture_generator': node_command('gesture_generator', mode='live',
                                                       model=model_path)}
         probe = probes.Probe(domain_id)

@@ -302,8 +302,10 @@ class GestureModel:
 
     def run_windowed(self, rows, first, stop, base=0):
         """
-        Frames [first, stop) of a windowed live model, from raw rows: ``rows[i]`` is frame
-        ``base + i`` (``base`` on the pooling grid) and the last row is the newest there is.
+        Compute frames [first, stop) of a windowed live model from raw feature rows.
+
+        ``rows[i]`` is frame ``base + i`` (``base`` on the pooling grid) and the last row is
+        the newest there is; returns face, body, hands in physical units, unsmoothed.
 
         Frame t comes from one network run on the window that starts on the pooling grid at
         least ``receptive_field`` frames before it and ends ``lookahead`` frames after it (or
