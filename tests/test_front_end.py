@@ -169,12 +169,18 @@ def test_cards_that_do_not_add_up_are_refused(prosody_model, tmp_path):
         runtime.resolve_scheduled_front_end('prosody')
 
 
-def test_the_lookahead_curve_streams_no_prosody_model_live(prosody_model, tmp_path):
+def test_the_lookahead_curve_streams_a_prosody_model_windowed(prosody_model, tmp_path):
+    """Its offline channels wait 3 s: the curve runs its network windowed, on live channels."""
     from gesture_node.audio import io
     from gesture_node.bench import lookahead_curve
     x, _, _ = syllable_train()
     wav = tmp_path / 'syllables.wav'
     io.write_wav(wav, x.astype(np.float32), features.SAMPLE_RATE)
-    rows = lookahead_curve.run_curve([prosody_model], [wav])['rows']
+    curve = lookahead_curve.run_curve([prosody_model], [wav])
+    rows = curve['rows']
     assert [r['lookahead_ms'] for r in rows][-1] == 'exact' and 'bc' in rows[-1]
-    assert all('scheduled only' in r['note'] for r in rows[:-1])
+    for r, frames_ahead in zip(rows[:-1], lookahead_curve.LOOKAHEADS):
+        assert r['windowed'] and not r['exact'] and 'note' not in r
+        assert r['algorithmic_ms'] == pytest.approx(frames_ahead * 1000 / 15 + 64.0, abs=0.1)
+        assert r['wrist_cm'] > 0 and np.isfinite(r['self_shift'] or 0.0)
+    assert '| 133 ms (windowed) | 197 ms |' in lookahead_curve.format_table(curve)

@@ -31,8 +31,11 @@ streaming MFCC -> the streaming generator with causal smoothing. Per setting:
   speech metrics of :mod:`gesture_node.evaluate.speech_eval` on what the graph publishes.
 
 The ``exact`` row is the model's offline output (centred smoothing: the scheduled mode). A live
-model cannot stream with less lookahead than its card records, and a model that reads the
-prosody channels does not stream live at all: those rows say so instead.
+model cannot stream with less lookahead than its card records: those rows say so instead. A
+model that reads the offline prosody channels (3 s after their audio) cannot stream live as it
+is; its rows are its network run windowed at each lookahead on the live front end
+(:mod:`gesture_node.model.windowed`, what ``gesture make-live --lookahead-ms`` makes), marked
+``windowed``, their wrist error against the model's own exact output.
 """
 
 import time
@@ -44,6 +47,7 @@ from gesture_node.audio import features
 from gesture_node.errors import GestureError
 from gesture_node.evaluate import speech_eval
 from gesture_node.model import runtime
+from gesture_node.model import windowed
 from gesture_node.stream import streamer
 
 LOOKAHEADS = (0, 1, 2, 3, 5, 10)       # frames: 0, 67, 133, 200, 333, 667 ms
@@ -106,25 +110,25 @@ def curve_rows(model, clips, lookaheads=LOOKAHEADS):
                            f'({streamer.frames_to_ms(model.lookahead):.0f} ms)')
             rows.append(row)
             continue
+        streamed = model
         if model.front_end.prosody and not model.front_end.live_prosody:
-            row['note'] = 'reads the prosody channels (3 s after their audio): scheduled only'
-            rows.append(row)
-            continue
+            streamed = windowed.windowed_model(model, frames_ahead)
+            row['windowed'] = True
         sequences, latencies, errors = [], [], []
         for clip, raw in zip(clips, exact_raw):
-            live, lat = stream_audio(model, clip.audio, frames_ahead)
+            live, lat = stream_audio(streamed, clip.audio, frames_ahead)
             sequences.append(live.sequence())
             latencies.append(lat)
-            unsmoothed, _ = stream_audio(model, clip.audio, frames_ahead, 'none', False)
+            unsmoothed, _ = stream_audio(streamed, clip.audio, frames_ahead, 'none', False)
             errors.append(np.linalg.norm(_wrists(unsmoothed.body) - _wrists(raw), axis=-1)
                           .reshape(-1))
-        gen = streamer.StreamingGenerator(model, frames_ahead, 'causal')
+        gen = streamer.StreamingGenerator(streamed, frames_ahead, 'causal')
         lat, err = np.concatenate(latencies), np.concatenate(errors) * 100.0
         row.update({
-            'algorithmic_ms': gen.latency(model.streaming_features().latency_samples) * 1e3,
+            'algorithmic_ms': gen.latency(streamed.streaming_features().latency_samples) * 1e3,
             'latency_ms_p50': _percentile(lat, 50), 'latency_ms_p95': _percentile(lat, 95),
             'wrist_cm': float(err.mean()), 'wrist_cm_p95': _percentile(err, 95),
-            'exact': bool(gen.exact), **_speech_keys(sequences, clips)})
+            'exact': bool(gen.exact) and streamed is model, **_speech_keys(sequences, clips)})
         rows.append(row)
     exact = [model.generate(x) for x in inputs]
     rows.append({'model': model.name, 'lookahead_ms': 'exact',
@@ -181,6 +185,8 @@ def format_table(curve):
              '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for r in curve['rows']:
         ahead = 'exact' if r['lookahead_ms'] == 'exact' else f'{r["lookahead_ms"]:.0f} ms'
+        if r.get('windowed'):
+            ahead += ' (windowed)'
         if 'note' in r:
             lines.append(f'| {r["model"]} | {ahead} | {r["note"]} | | | | | | |')
             continue

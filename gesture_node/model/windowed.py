@@ -39,6 +39,7 @@ import shutil
 from gesture_node import frames
 from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
+from gesture_node.model import runtime
 
 DEFAULT_LOOKAHEAD_MS = 2000.0 / 15     # 2 frames: 133 ms
 
@@ -73,6 +74,13 @@ def windowed_card(card, lookahead, name):
     })
     card_mod.check_card(new, f'{name}.json')
     return new
+
+
+def windowed_model(model, lookahead):
+    """Return the windowed live variant of a loaded offline GestureModel, in memory."""
+    card, data = card_mod.load_model_files(model.path)
+    return runtime.GestureModel(windowed_card(card, int(lookahead), f'{card["name"]}'),
+                                data, where=f'{model.path} (windowed, lookahead {lookahead})')
 
 
 def make_live(source, output, lookahead_ms=DEFAULT_LOOKAHEAD_MS, name=None):
