@@ -21,6 +21,8 @@ stands upright with the arms hanging, elbows slightly bent and the hands relaxed
 every consumer eases to in silence and what importers and the synthetic corpus scale to.
 """
 
+import functools
+
 import numpy as np
 
 from gesture_node import frames
@@ -144,19 +146,48 @@ _REST_BODY_BONES = _rest_bones(rest_body(), _BODY_TREE)
 _REST_HAND_BONES = _rest_bones(rest_hands()[0], _HAND_TREE)
 
 
+@functools.lru_cache(maxsize=None)
+def _ends(tree):
+    """Return (children, parents) of the bones of ``tree`` as index arrays."""
+    return np.array([c for c, _ in tree]), np.array([p for _, p in tree])
+
+
+@functools.lru_cache(maxsize=None)
+def _levels(tree):
+    """
+    Group the bones of ``tree`` by depth: [(children, parents, bone indices)] per level.
+
+    Every parent of a level is placed by an earlier one, so a level is one array operation.
+    """
+    depth = {tree[0][1]: 0}
+    for child, parent in tree:
+        depth[child] = depth[parent] + 1
+    levels = []
+    for d in range(1, max(depth.values()) + 1):
+        bones = [i for i, (child, _) in enumerate(tree) if depth[child] == d]
+        levels.append((np.array([tree[i][0] for i in bones]),
+                       np.array([tree[i][1] for i in bones]), np.array(bones)))
+    return levels
+
+
 def _rebuild(points, root, tree, rest_bones):
     """
     Walk ``tree`` from ``root``: each child at its rest length along its predicted direction.
 
-    A bone predicted with both ends on one point takes its rest-pose direction.
+    A bone predicted with both ends on one point takes its rest-pose direction. The bones of
+    one depth are placed together (``_levels``), with the same arithmetic per bone as one at
+    a time.
     """
+    lengths, rest_directions = rest_bones
+    children, parents = _ends(tree)
+    d = points[..., children, :] - points[..., parents, :]
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    d = np.where(norm > 1e-9, d / np.maximum(norm, 1e-9), rest_directions)
+    steps = lengths[:, None] * d
     out = np.empty_like(points)
     out[..., tree[0][1], :] = root
-    for (child, parent), length, rest_direction in zip(tree, *rest_bones):
-        d = points[..., child, :] - points[..., parent, :]
-        norm = np.linalg.norm(d, axis=-1, keepdims=True)
-        d = np.where(norm > 1e-9, d / np.maximum(norm, 1e-9), rest_direction)
-        out[..., child, :] = out[..., parent, :] + length * d
+    for level_children, level_parents, bones in _levels(tree):
+        out[..., level_children, :] = out[..., level_parents, :] + steps[..., bones, :]
     return out
 
 

@@ -109,6 +109,28 @@ def test_frames_are_on_the_skeleton(model):
     assert np.abs(skeleton.bone_lengths(free.body) - skeleton.REST_BONE_LENGTHS).max() > 1e-3
 
 
+def test_the_skeleton_keeps_each_bones_direction_and_sets_its_length():
+    rng = np.random.default_rng(3)
+    body = rng.standard_normal((4, frames.N_BODY, 3))
+    hands = rng.standard_normal((4, 2, frames.N_HAND, 3))
+    elbow, wrist = frames.BODY['left_elbow'], frames.BODY['left_wrist']
+    body[1, wrist] = body[1, elbow]                      # a bone of length 0
+    new_body, new_hands = skeleton.constrain_to_skeleton(body, hands)
+    assert np.abs(skeleton.bone_lengths(new_body) - skeleton.REST_BONE_LENGTHS).max() < 1e-6
+    for child, parent in (('left_elbow', 'left_shoulder'), ('head_top', 'head_center')):
+        c, p = frames.BODY[child], frames.BODY[parent]
+        want = body[:, c] - body[:, p]
+        got = (new_body[:, c] - new_body[:, p]).astype(np.float64)
+        cos = (want * got).sum(-1) / np.linalg.norm(want, axis=-1) / np.linalg.norm(got, axis=-1)
+        assert np.all(cos > 1 - 1e-6)
+    rest = skeleton.rest_body()
+    np.testing.assert_allclose(new_body[1, wrist] - new_body[1, elbow], rest[wrist] - rest[elbow],
+                               atol=1e-6)                # it takes the rest pose's direction
+    np.testing.assert_array_equal(new_hands[:, 1, 0], new_body[:, frames.BODY['right_wrist']])
+    single = skeleton.constrain_to_skeleton(body[2], hands[2])
+    np.testing.assert_allclose(single[0], new_body[2], rtol=0, atol=1e-6)   # per frame = batched
+
+
 def test_bad_input(model):
     gen = streamer.StreamingGenerator(model)
     bad = _features(model, 3)
