@@ -63,6 +63,14 @@ def syllables(times, accented, rate=16000, length=0.16, gain=2.5, semitones=4.0,
     return audio_io.normalize_loudness(0.1 * x, rate)
 
 
+def noise_bursts(seconds=6.0, seed=0):
+    """Return 16 kHz noise bursts with silences (1.7 Hz): features that change in time."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * features.SAMPLE_RATE)
+    envelope = (np.sin(np.arange(n) / features.SAMPLE_RATE * 2 * np.pi * 1.7) > 0).astype(float)
+    return 0.2 * envelope * rng.standard_normal(n)
+
+
 def speech_wav(folder):
     """Return a short speech WAV: real speech from ../shared/data, else espeak-ng speech."""
     real = SHARED_SPEECH / SPEECH_CLIP

@@ -25,7 +25,9 @@ seeded random weights and BatchNorm statistics; ``make_model(folder, ...)`` expo
 Both skip the test when torch (the optional training extra) is not installed.
 """
 
+import json
 import os
+import pathlib
 
 import pytest
 
@@ -41,6 +43,15 @@ def tiny_config(**overrides):
     pytest.importorskip('torch', reason='torch (the training extra) is needed to build models')
     from gesture_node.model import unet
     return unet.ModelConfig(**{**TINY_WIDTHS, **overrides})
+
+
+def load_with_card(card, onnx_data, directory):
+    """Write ``onnx_data`` with ``card`` (a dict) beside it in ``directory``; load them."""
+    from gesture_node.model import runtime
+    path = pathlib.Path(directory) / 'm.onnx'
+    path.write_bytes(onnx_data)
+    path.with_suffix('.json').write_text(json.dumps(card))
+    return runtime.GestureModel.load(path)
 
 
 def make_model(directory, name='tiny', config=None, seed=0):

@@ -14,31 +14,22 @@
 
 """The live model: bounded lookahead by construction, backward deltas, its card and limits."""
 
-import json
-
 import numpy as np
 import pytest
 
+from audio_helpers import noise_bursts
 from gesture_node.audio import features
 from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
 from gesture_node.model import runtime
 from gesture_node.stream import gesture_stream
 from gesture_node.stream import streamer
-from model_fixtures import make_model, tiny_config, tiny_model  # noqa: F401
+from model_fixtures import load_with_card, make_model, tiny_config, tiny_model  # noqa: F401
 
 torch = pytest.importorskip('torch', reason='torch (the training extra) builds the models')
 from gesture_node.model import unet  # noqa: E402,I100  (needs torch)
 
 T0 = 1000.0
-
-
-def speech_like(seconds=6.0, seed=0):
-    """Noise bursts with silences: features that change in time."""
-    rng = np.random.default_rng(seed)
-    n = int(seconds * features.SAMPLE_RATE)
-    envelope = (np.sin(np.arange(n) / features.SAMPLE_RATE * 2 * np.pi * 1.7) > 0).astype(float)
-    return 0.2 * envelope * rng.standard_normal(n)
 
 
 @pytest.fixture(scope='module')
@@ -54,7 +45,7 @@ def live_model(live_model_path):
 # -- features ---------------------------------------------------------------------------------
 
 def test_backward_deltas_are_the_centred_slope_two_frames_later():
-    x = speech_like(3.0)
+    x = noise_bursts(3.0)
     centred, backward = features.mfcc(x), features.mfcc(x, deltas='backward')
     assert backward.shape == centred.shape
     np.testing.assert_array_equal(backward[:, :14], centred[:, :14])
@@ -65,7 +56,7 @@ def test_backward_deltas_are_the_centred_slope_two_frames_later():
 
 @pytest.mark.parametrize('block', [1, 160, 1067, 5000])
 def test_backward_streaming_equals_offline_and_waits_only_for_the_window(block):
-    x = speech_like(2.5, seed=1)
+    x = noise_bursts(2.5, seed=1)
     stream = features.StreamingMFCC('backward')
     assert stream.latency_samples == features.HALF_WINDOW == 1024
     rows, emitted_at = [], []
@@ -163,17 +154,15 @@ def test_a_bad_live_card_is_one_clear_error(live_model_path, tmp_path, change, w
         card['features']['deltas'] = change['features_deltas']
     else:
         card.update(change)
-    (tmp_path / 'm.onnx').write_bytes(data)
-    (tmp_path / 'm.json').write_text(json.dumps(card))
     with pytest.raises(GestureError, match=words):
-        runtime.GestureModel.load(tmp_path / 'm.onnx')
+        load_with_card(card, data, tmp_path)
 
 
 # -- streaming --------------------------------------------------------------------------------
 
 @pytest.mark.parametrize('lookahead, block', [(None, 1), (2, 7), (5, 3)])
 def test_live_model_streams_exactly_at_its_own_lookahead(live_model, lookahead, block):
-    mfcc = live_model.features(speech_like(20.0, seed=2))     # longer than the past context
+    mfcc = live_model.features(noise_bursts(20.0, seed=2))     # longer than the past context
     raw = live_model.run_normalized(live_model.input_normalizer.apply(mfcc))
     gen = streamer.StreamingGenerator(live_model, lookahead, smoothing_mode='none',
                                       on_skeleton=False)
@@ -228,7 +217,7 @@ def test_lookahead_curve_rows(tiny_model, live_model_path, tmp_path):  # noqa: F
     from gesture_node.audio import io
     from gesture_node.bench import lookahead_curve
     wav = tmp_path / 'speech.wav'
-    io.write_wav(wav, speech_like(4.0, seed=5).astype(np.float32), features.SAMPLE_RATE)
+    io.write_wav(wav, noise_bursts(4.0, seed=5).astype(np.float32), features.SAMPLE_RATE)
     curve = lookahead_curve.run_curve([tiny_model, live_model_path], [wav])
     rows = {(r['model'], r['lookahead_ms']): r for r in curve['rows']}
     assert len(curve['rows']) == 2 * (len(lookahead_curve.LOOKAHEADS) + 1)

@@ -14,11 +14,10 @@
 
 """Windowed live models (gesture make-live): one window per frame, nothing past the lookahead."""
 
-import json
-
 import numpy as np
 import pytest
 
+from audio_helpers import noise_bursts
 from gesture_node import cli
 from gesture_node.audio import features
 from gesture_node.audio import live_prosody
@@ -28,15 +27,7 @@ from gesture_node.model import runtime
 from gesture_node.model import windowed
 from gesture_node.stream import gesture_stream
 from gesture_node.stream import streamer
-from model_fixtures import make_model, tiny_config, tiny_model  # noqa: F401
-
-
-def speech_like(seconds=6.0, seed=0):
-    """Noise bursts with silences: features and prosody channels that change in time."""
-    rng = np.random.default_rng(seed)
-    n = int(seconds * features.SAMPLE_RATE)
-    envelope = (np.sin(np.arange(n) / features.SAMPLE_RATE * 2 * np.pi * 1.7) > 0).astype(float)
-    return 0.2 * envelope * rng.standard_normal(n)
+from model_fixtures import load_with_card, make_model, tiny_config, tiny_model  # noqa: F401
 
 
 @pytest.fixture(scope='module')
@@ -62,7 +53,7 @@ def model(windowed_path):
 
 @pytest.mark.parametrize('first, stop', [(0, 60), (16, 40), (0, 3), (0, 1), (8, 12), (24, 75)])
 def test_window_deltas_are_the_offline_ones_of_the_audio_heard_so_far(first, stop):
-    x = speech_like(5.0, seed=1)
+    x = noise_bursts(5.0, seed=1)
     backward = features.mfcc(x, 'backward')
     assert len(backward) == 75
     got = features.centred_deltas_in_window(backward[first:stop])
@@ -140,16 +131,14 @@ def test_a_bad_windowed_card_is_one_clear_error(windowed_path, tmp_path, change,
         card['features'] = card_mod.feature_config('centered', True)
     else:
         card.update(change)
-    (tmp_path / 'm.onnx').write_bytes(data)
-    (tmp_path / 'm.json').write_text(json.dumps(card))
     with pytest.raises(GestureError, match=words):
-        runtime.GestureModel.load(tmp_path / 'm.onnx')
+        load_with_card(card, data, tmp_path)
 
 
 # -- running it -------------------------------------------------------------------------------
 
 def test_a_frame_depends_on_no_audio_past_its_lookahead(model):
-    x = speech_like(8.0, seed=3)
+    x = noise_bursts(8.0, seed=3)
     rows = model.features(x)
     whole = model.run_features(rows)
     for t in (0, 5, 40, 77, 110):
@@ -168,7 +157,7 @@ def test_a_frame_depends_on_no_audio_past_its_lookahead(model):
 
 @pytest.mark.parametrize('lookahead, block', [(None, 1), (2, 7), (5, 3)])
 def test_streamed_frames_equal_the_offline_run(model, lookahead, block):
-    rows = model.features(speech_like(12.0, seed=4))
+    rows = model.features(noise_bursts(12.0, seed=4))
     want = model.run_features(rows)
     gen = streamer.StreamingGenerator(model, lookahead, smoothing_mode='none', on_skeleton=False)
     assert gen.exact
@@ -179,7 +168,7 @@ def test_streamed_frames_equal_the_offline_run(model, lookahead, block):
 
 
 def test_generate_smooths_the_windowed_frames(model):
-    rows = model.features(speech_like(4.0, seed=6))
+    rows = model.features(noise_bursts(4.0, seed=6))
     seq = model.generate(rows)
     face, body, hands = model.run_features(rows)
     np.testing.assert_allclose(seq.face, face, atol=1e-6)
@@ -200,7 +189,7 @@ def test_lookahead_curve_of_a_windowed_model(windowed_path, tmp_path):
     from gesture_node.audio import io
     from gesture_node.bench import lookahead_curve
     wav = tmp_path / 'speech.wav'
-    io.write_wav(wav, speech_like(4.0, seed=7).astype(np.float32), features.SAMPLE_RATE)
+    io.write_wav(wav, noise_bursts(4.0, seed=7).astype(np.float32), features.SAMPLE_RATE)
     rows = {r['lookahead_ms']: r for r in lookahead_curve.run_curve([windowed_path],
                                                                     [wav])['rows']}
     assert 'below the minimum' in rows[0.0]['note']
