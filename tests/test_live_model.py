@@ -189,8 +189,8 @@ def test_live_graph_setting_must_match_the_card(live_model):
     assert auto.algorithmic_latency_s == pytest.approx(2 / 15 + 1024 / 16000)
     explicit = gesture_stream.GestureStream(live_model, 'live', lookahead_ms=133.0)
     assert explicit.lookahead_frames == 2
-    scheduled = gesture_stream.GestureStream(live_model, 'scheduled')
-    assert scheduled.lookahead_frames == 2 and scheduled.exact
+    with pytest.raises(GestureError, match='scheduled mode .* takes an offline model'):
+        gesture_stream.GestureStream(live_model, 'scheduled')
 
 
 def test_offline_model_in_live_mode_keeps_300_ms_by_default(tiny_model):  # noqa: F811

@@ -183,6 +183,8 @@ def test_the_live_graph_uses_its_own_lookahead(model):
         streamer.StreamingGenerator(model, 1)
     with pytest.raises(GestureError, match='streams with 133 ms of lookahead'):
         gesture_stream.GestureStream(model, 'live', lookahead_ms=300.0)
+    with pytest.raises(GestureError, match='audio_player publishes centred ones'):
+        gesture_stream.GestureStream(model, 'scheduled')
 
 
 def test_lookahead_curve_of_a_windowed_model(windowed_path, tmp_path):

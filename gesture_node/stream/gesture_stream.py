@@ -26,7 +26,8 @@ from a :class:`gesture_node.stream.streamer.StreamingGenerator`:
   messages;
 * ``mode='scheduled'`` (audio known ahead: a file, TTS, a bag): lookahead = the model's exact
   one (the receptive field of an offline model) and centred smoothing, so the frames equal the
-  offline ``gesture generate``.
+  offline ``gesture generate``. A live model is refused here: it reads backward-delta rows,
+  which the audio_player does not publish.
 
 ``smoothing='auto'`` picks causal for live and centered for scheduled; the other modes of
 :data:`gesture_node.stream.streamer.SMOOTHING_MODES` can be chosen for either.
@@ -134,6 +135,11 @@ class GestureStream:
             raise GestureError(f'{model.path}: this model reads the prosody channels, which are '
                                f'known up to 3 s after their audio: it runs in scheduled mode '
                                f'(audio known ahead); live mode takes models/live.onnx')
+        if mode == 'scheduled' and model.live:
+            raise GestureError(f'{model.path}: a live model reads backward-delta MFCC rows, and '
+                               f'the audio_player publishes centred ones: scheduled mode (audio '
+                               f'known ahead) takes an offline model, models/default.onnx, '
+                               f'which is exact there; a live model runs in live mode')
         self.model = model
         self.mode = mode
         self.mfcc_latency_s = model.front_end.latency_samples / features.SAMPLE_RATE
