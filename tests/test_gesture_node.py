@@ -109,6 +109,11 @@ class Harness:
         self.node = GestureNode(context=self.context, parameter_overrides=overrides)
         self.executor.add_node(self.node)
         self.wait_for(lambda: self.publisher.get_subscription_count() >= 1, 'subscription')
+        # and the other way: frames published before the helper's subscriptions match are lost
+        # (volatile durability), which a restarted node on a loaded machine can hit
+        outputs = (self.node.body_publisher, self.node.hands_publisher, self.node.face_publisher)
+        self.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in outputs),
+                      'the gesture topics matched')
 
     def stop_node(self):
         self.executor.remove_node(self.node)
