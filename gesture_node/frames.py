@@ -27,6 +27,7 @@ Everything else imports these names and indices from here.
 """
 
 from dataclasses import dataclass
+import math
 import os
 
 import numpy as np
@@ -101,6 +102,13 @@ SHAPES = {
     'hands': (2, N_HAND, 3),
     'face': (N_FACE,),
 }
+
+
+def frames_from_ms(milliseconds):
+    """Whole frames of a lookahead in milliseconds, rounded up (133 ms -> 2, 200 ms -> 3)."""
+    if not math.isfinite(milliseconds) or milliseconds < 0:
+        raise GestureError(f'--lookahead-ms must be a number >= 0, not {milliseconds}')
+    return int(math.ceil(milliseconds * FPS / 1000.0 - 1e-9))
 
 
 @dataclass

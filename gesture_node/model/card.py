@@ -164,7 +164,7 @@ def card_path(onnx_path):
 
 def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
               input_normalization, output_normalization, training=None, metrics=None,
-              lookahead=None, deltas='centered', prosody=False, windowed=False):
+              lookahead=None, deltas='centered', prosody=False):
     """Assemble a card dict (normalisations as to_dict() dicts or objects with one)."""
     def as_dict(n):
         return n.to_dict() if hasattr(n, 'to_dict') else dict(n)
@@ -182,7 +182,7 @@ def make_card(name, onnx_sha256, model_config, receptive_field, pooling_factor,
         'receptive_field': int(receptive_field),
         'pooling_factor': int(pooling_factor),
         'lookahead': int(receptive_field if lookahead is None else lookahead),
-        'windowed': bool(windowed),
+        'windowed': False,          # gesture make-live (model/windowed.py) sets it
         'onnx_sha256': str(onnx_sha256),
         'training': dict(training or {}),
         'metrics': dict(metrics or {}),

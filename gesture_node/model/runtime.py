@@ -317,11 +317,11 @@ class GestureModel:
         if base % p or not base <= first <= stop <= base + len(rows):
             raise GestureError(f'run_windowed: frames [{first}, {stop}) are not in rows '
                                f'[{base}, {base + len(rows)}) starting on the pooling grid')
-        end = base + len(rows)
-        columns = ([], [], [])
         if first < stop and max(0, first - r) // p * p < base:
             raise GestureError(f'run_windowed: frame {first} needs rows from '
                                f'{max(0, first - r) // p * p}, the first is {base}')
+        end = base + len(rows)
+        columns = ([], [], [])
         for t in range(first, stop):
             a = max(0, t - r) // p * p
             b = min(end, t + ahead + 1)
@@ -342,7 +342,6 @@ class GestureModel:
         Body, head rotation and hands get the σ = 1.5 Gaussian; then (``on_skeleton``) every
         bone is set to the canonical skeleton's length (skeleton.constrain_to_skeleton).
         """
-        mfcc = self._check_features(mfcc, 'audio features')
         face, body, hands = self.run_features(mfcc, chunk_frames)
         seq = frames.GestureSequence.from_decoder_vectors(
             face, smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma))

@@ -32,7 +32,6 @@ is one network run on a window of R + lookahead + 1 to R + lookahead + P frames.
 """
 
 import datetime
-import math
 import os
 import shutil
 
@@ -79,7 +78,7 @@ def windowed_card(card, lookahead, name):
 def windowed_model(model, lookahead):
     """Return the windowed live variant of a loaded offline GestureModel, in memory."""
     card, data = card_mod.load_model_files(model.path)
-    return runtime.GestureModel(windowed_card(card, int(lookahead), f'{card["name"]}'),
+    return runtime.GestureModel(windowed_card(card, int(lookahead), card['name']),
                                 data, where=f'{model.path} (windowed, lookahead {lookahead})')
 
 
@@ -91,7 +90,7 @@ def make_live(source, output, lookahead_ms=DEFAULT_LOOKAHEAD_MS, name=None):
     if os.path.abspath(output) == os.path.abspath(os.fspath(source)):
         raise GestureError('make-live: the output would overwrite its source')
     card, _ = card_mod.load_model_files(source)
-    lookahead = lookahead_frames(lookahead_ms)
+    lookahead = frames.frames_from_ms(lookahead_ms)
     name = name or os.path.splitext(os.path.basename(output))[0]
     new = windowed_card(card, lookahead, name)
     os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
@@ -100,15 +99,6 @@ def make_live(source, output, lookahead_ms=DEFAULT_LOOKAHEAD_MS, name=None):
     os.replace(tmp, output)
     card_mod.write_card(card_mod.card_path(output), new)
     return new
-
-
-def lookahead_frames(lookahead_ms):
-    """Whole frames of ``lookahead_ms``, rounded up as the streamer does (133 ms -> 2)."""
-    if not (isinstance(lookahead_ms, (int, float)) and math.isfinite(lookahead_ms)
-            and lookahead_ms >= 0):
-        raise GestureError(f'make-live: --lookahead-ms must be a number >= 0, not '
-                           f'{lookahead_ms!r}')
-    return int(math.ceil(lookahead_ms * frames.FPS / 1000.0 - 1e-9))
 
 
 def add_arguments(parser):

@@ -44,7 +44,6 @@ reports the algorithmic part, and the streamer times every hop.
 
 from collections import deque
 from dataclasses import dataclass
-import math
 import time
 
 import numpy as np
@@ -242,11 +241,7 @@ def minimum_lookahead_message(model, lookahead_frames):
 
 def lookahead_frames_from_ms(lookahead_ms):
     """Convert a lookahead in milliseconds to whole frames (rounded up)."""
-    if lookahead_ms is None:
-        return None
-    if not math.isfinite(lookahead_ms) or lookahead_ms < 0:
-        raise GestureError(f'--lookahead-ms must be a number >= 0, not {lookahead_ms}')
-    return int(math.ceil(lookahead_ms * frames.FPS / 1000.0 - 1e-9))
+    return None if lookahead_ms is None else frames.frames_from_ms(lookahead_ms)
 
 
 def stream_features(model, mfcc, block_frames=1, lookahead_frames=None,
