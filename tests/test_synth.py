@@ -209,6 +209,35 @@ def test_same_seed_same_files_whatever_the_jobs(corpus_dir, tmp_path):
     assert a.meta['sentences'] != b.meta['sentences']
 
 
+def test_styles_choose_the_teacher_and_keep_the_speakers(loaded, tmp_path):
+    manifest, clips_all = loaded
+    parser = argparse.ArgumentParser()
+    corpus.add_arguments(parser)
+    one = tmp_path / 'one'
+    corpus.main(parser.parse_args(['-o', str(one), '--minutes', str(MINUTES), '--seed',
+                                   str(SEED), '--styles', 'calm', '--no-progress']))
+    restricted = json.loads((one / 'dataset.json').read_text())
+    assert restricted['teacher']['styles_drawn'] == ['calm']
+    assert manifest['teacher']['styles_drawn'] == sorted(motion.STYLES)
+    assert [c['file'] for c in restricted['clips']] == [c['file'] for c in manifest['clips']]
+    assert {c['style'] for c in restricted['clips']} == {'calm'}
+    for before in clips_all:
+        after = clips.load_clip(str(one / f'synth_{before.meta["seed"][1]:05d}.npz'))
+        assert after.meta['style'] == 'calm'
+        for key in ('speaker', 'sentences', 'body_scale', 'speech_intervals'):
+            assert after.meta[key] == before.meta[key], key
+    assert 'calm' not in {c['style'] for c in manifest['clips']}   # the seed's own draw
+
+
+def test_an_unknown_style_is_one_error_listing_the_styles(tmp_path):
+    with pytest.raises(GestureError, match='no such teacher style; the styles are calm, '
+                                           'energetic, left_handed, right_handed'):
+        corpus.synth_corpus(str(tmp_path / 'x'), 1, styles=['calm', 'shy'], progress=False)
+    with pytest.raises(GestureError, match='no such teacher style'):
+        corpus.synth_corpus(str(tmp_path / 'x'), 1, styles=[], progress=False)
+    assert not (tmp_path / 'x').exists()
+
+
 @pytest.mark.parametrize('minutes', [0, -1, float('nan'), 'ten', 1e9])
 def test_bad_minutes_is_a_gesture_error(tmp_path, minutes):
     with pytest.raises(GestureError, match='minutes'):
