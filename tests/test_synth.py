@@ -229,6 +229,37 @@ def test_styles_choose_the_teacher_and_keep_the_speakers(loaded, tmp_path):
     assert 'calm' not in {c['style'] for c in manifest['clips']}   # the seed's own draw
 
 
+def test_pauses_set_the_silence_between_sentences(loaded, tmp_path):
+    manifest, clips_all = loaded
+    close = tmp_path / 'close'
+    again = corpus.synth_corpus(str(close), MINUTES, seed=SEED, pauses=(0.1, 0.2),
+                                progress=False)
+    assert again['speech']['silence_between_sentences_s'] == [0.1, 0.2]
+    assert manifest['speech']['silence_between_sentences_s'] == list(corpus.SILENCE_SECONDS)
+
+    def gaps(clip):
+        """Silences between speech of more than 50 ms, inside the clip's speech span."""
+        t = clip.meta['speech_intervals']
+        return [b[0] - a[1] for a, b in zip(t, t[1:])]
+
+    for before in clips_all:
+        if len(before.meta['sentences']) < 2:
+            continue
+        after = clips.load_clip(str(close / f'synth_{before.meta["seed"][1]:05d}.npz'))
+        assert after.meta['speaker'] == before.meta['speaker']
+        speech = [(a, b) for a, b in after.meta['speech_intervals']]
+        covered = sum(b - a for a, b in speech) / (speech[-1][1] - speech[0][0])
+        assert covered > 0.9, after.meta['speech_intervals']
+        assert max(gaps(before), default=0.0) > max(gaps(after), default=0.0)
+
+
+@pytest.mark.parametrize('pauses', [(0.5, 0.2), (-1, 1), (0, 11), ('a', 1), (1,)])
+def test_bad_pauses_are_one_error(tmp_path, pauses):
+    with pytest.raises(GestureError, match='--pauses'):
+        corpus.synth_corpus(str(tmp_path / 'x'), 1, pauses=pauses, progress=False)
+    assert not (tmp_path / 'x').exists()
+
+
 def test_an_unknown_style_is_one_error_listing_the_styles(tmp_path):
     with pytest.raises(GestureError, match='no such teacher style; the styles are calm, '
                                            'energetic, left_handed, right_handed'):

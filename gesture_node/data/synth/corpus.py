@@ -18,8 +18,9 @@ The synthetic training corpus: ``gesture synth-corpus -o DIR --minutes N [--seed
 
 Each clip (10-40 s) is one synthetic speaker (an espeak-ng accent and voice variant, a rate
 of 120-220 words per minute, a pitch of 20-80, an amplitude) saying random sentences
-(gesture_node.data.synth.texts) separated by 0.3-2 s of silence, with the motion of the teacher
-(gesture_node.data.synth.motion) in one of its styles and a random body size. Audio is converted
+(gesture_node.data.synth.texts) separated by 0.3-2 s of silence (``--pauses``), with the motion
+of the teacher (gesture_node.data.synth.motion) in one of its styles (``--styles``) and a random
+body size. Audio is converted
 to the training format (16 kHz mono, gesture_node.audio.io.resample and normalize_loudness);
 clips are written with gesture_node.data.clips.save_clip, next to a dataset.json that records how
 the corpus was made.
@@ -54,7 +55,8 @@ from gesture_node.errors import GestureError
 
 SAMPLE_RATE = audio_io.DEFAULT_RATE     # 16 kHz, the training format
 CLIP_SECONDS = (10.0, 40.0)
-SILENCE_SECONDS = (0.3, 2.0)
+SILENCE_SECONDS = (0.3, 2.0)            # silence between sentences (--pauses)
+MAX_PAUSE_S = 10.0
 MIN_TAIL_S = 0.8                        # silence after the last sentence of a clip, at least
 MAX_MINUTES = 6000
 RATE_WPM = (120, 220)
@@ -138,9 +140,9 @@ class _Speaker:
         return self.espeak.synthesize(text, **params)
 
 
-def _speak(speaker, rng, target_s):
+def _speak(speaker, rng, target_s, pauses=SILENCE_SECONDS):
     """
-    Say random sentences with 0.3-2 s pauses until ``target_s`` is filled.
+    Say random sentences, ``pauses`` (min, max) seconds apart, until ``target_s`` is filled.
 
     Return (audio at espeak-ng's rate, phonemes on the clip's time line, sentences, timing
     errors (onsets, offsets), fraction of stress matched).
@@ -159,7 +161,7 @@ def _speak(speaker, rng, target_s):
             continue
         first, last = (utt.speech_span() if utt.phonemes
                        else voices.audio_span(utt.audio, utt.sample_rate))
-        silence = rng.uniform(*SILENCE_SECONDS) if sentences else rng.uniform(0.3, 1.0)
+        silence = rng.uniform(*pauses) if sentences else rng.uniform(0.3, 1.0)
         start = max(cursor, speech_end + silence - first)   # utterance start on the clip
         if sentences and start + max(last + MIN_TAIL_S, utt.duration) > target_s:
             misses += 1
@@ -206,12 +208,13 @@ def draw_style(rng, key, styles=None):
     return motion.STYLES[allowed[int(own.integers(len(allowed)))]]
 
 
-def make_clip(seed, index, target_s, styles=None):
+def make_clip(seed, index, target_s, styles=None, pauses=SILENCE_SECONDS):
     """
     Synthesise clip ``index`` of the corpus of ``seed``; return (Clip, summary dict).
 
-    ``styles``: the teacher styles to draw from (None: all of motion.STYLES). Call it in a
-    fresh process for reproducible audio (see the module docstring).
+    ``styles``: the teacher styles to draw from (None: all of motion.STYLES); ``pauses``:
+    the (min, max) seconds of silence between sentences. Call it in a fresh process for
+    reproducible audio (see the module docstring).
     """
     rng = np.random.default_rng([seed, index])
     voice = _speaker(rng)
@@ -221,7 +224,7 @@ def make_clip(seed, index, target_s, styles=None):
     perturbation = voice['perturbation']
     stretch = voices.time_factor(perturbation)
     raw, phonemes, sentences, (onset_errors, offset_errors), stress = _speak(
-        speaker, rng, target_s / stretch)
+        speaker, rng, target_s / stretch, pauses)
     clean = audio_io.resample(raw, speaker.sample_rate, SAMPLE_RATE)
     clean = voices.perturb(clean, SAMPLE_RATE, perturbation)
     frame = SAMPLE_RATE // frames.FPS           # whole frames, at least the planned length
@@ -283,13 +286,13 @@ def _finish_clip(performance, audio, rng, style, body_scale, meta, summary):
     return clip, summary
 
 
-def make_real_clip(paths, seed, index, copy=0, styles=None):
+def make_real_clip(paths, seed, index, copy=0, styles=None, pauses=SILENCE_SECONDS):
     """
-    Perform recorded speech: ``paths`` (audio files) joined with 0.3-2 s pauses into one clip.
+    Perform recorded speech: ``paths`` (audio files) joined ``pauses`` apart into one clip.
 
     Copy 0 of a recording is heard as recorded; later copies (``--real-speech-copies``) go
     through a speaker perturbation first (pitch, tempo, vocal-tract length, always drawn), so one
-    speaker becomes several. Return (Clip, summary).
+    speaker becomes several. ``styles`` and ``pauses`` as in make_clip. Return (Clip, summary).
     """
     rng = np.random.default_rng([seed, 2 ** 30 + index])
     style = draw_style(rng, [seed, 2 ** 30 + index], styles)
@@ -297,7 +300,7 @@ def make_real_clip(paths, seed, index, copy=0, styles=None):
     pieces = [np.zeros(int(rng.uniform(0.3, 1.0) * SAMPLE_RATE), np.float32)]
     for path in paths:
         x, _ = audio_io.load_audio(path, SAMPLE_RATE)
-        pieces += [x, np.zeros(int(rng.uniform(*SILENCE_SECONDS) * SAMPLE_RATE), np.float32)]
+        pieces += [x, np.zeros(int(rng.uniform(*pauses) * SAMPLE_RATE), np.float32)]
     audio = np.concatenate(pieces)
     perturbation = voices.draw_perturbation(rng, p=1.0 if copy else 0.0)
     audio = voices.perturb(audio, SAMPLE_RATE, perturbation)
@@ -324,12 +327,12 @@ def _clip_name(index):
 
 def _work(task):
     """Worker process: make and save one clip; return its summary."""
-    out_dir, seed, index, target, styles = task
+    out_dir, seed, index, target, options = task
     if isinstance(target, tuple):                 # (recorded speech files, copy)
-        clip, summary = make_real_clip(target[0], seed, index, copy=target[1], styles=styles)
+        clip, summary = make_real_clip(target[0], seed, index, copy=target[1], **options)
         name = f'real_{index:05d}.npz'
     else:
-        clip, summary = make_clip(seed, index, target, styles=styles)
+        clip, summary = make_clip(seed, index, target, **options)
         name = _clip_name(index)
     clips.save_clip(os.path.join(out_dir, name), clip)
     summary['file'] = name
@@ -364,6 +367,19 @@ def check_styles(styles):
         raise GestureError(f'--styles {" ".join(unknown) or "(none)"}: no such teacher style; '
                            f'the styles are {", ".join(sorted(motion.STYLES))}')
     return styles
+
+
+def check_pauses(pauses):
+    """Return ``pauses`` as a (min, max) tuple of seconds, checked."""
+    try:
+        low, high = (float(v) for v in pauses)
+    except (TypeError, ValueError):
+        raise GestureError(f'--pauses takes two numbers of seconds (min max), '
+                           f'got {pauses!r}') from None
+    if not (math.isfinite(low) and math.isfinite(high) and 0.0 <= low <= high <= MAX_PAUSE_S):
+        raise GestureError(f'--pauses {low:g} {high:g}: need 0 <= min <= max <= '
+                           f'{MAX_PAUSE_S:g} seconds')
+    return (low, high)
 
 
 def _check_arguments(out_dir, minutes, seed, jobs, real_speech=False, real_copies=1):
@@ -421,7 +437,7 @@ def _stats(values):
 
 
 def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=(),
-                 real_copies=1, styles=None):
+                 real_copies=1, styles=None, pauses=SILENCE_SECONDS):
     """
     Write a synthetic corpus of about ``minutes`` minutes into ``out_dir``; return its manifest.
 
@@ -433,19 +449,23 @@ def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()
     performed ``real_copies`` times: as recorded, then under new speaker perturbations.
     ``styles``: the teacher styles the clips draw from (None: all; one style: a corpus of one
     consistent speaker). The speakers and sentences stay those of the unrestricted corpus.
+    ``pauses``: (min, max) seconds of silence between sentences; short ones give continuous
+    speech, as in a monologue.
     """
     minutes = _check_arguments(out_dir, minutes, seed, jobs, real_speech=bool(real_speech),
                                real_copies=real_copies)
     styles = check_styles(styles)
+    pauses = check_pauses(pauses)
+    options = {'styles': styles, 'pauses': pauses}
     _clear_previous(out_dir)
     os.makedirs(out_dir, exist_ok=True)
     targets = plan_clips(minutes, seed)
-    tasks = [(out_dir, int(seed), i, d, styles) for i, d in enumerate(targets)]
+    tasks = [(out_dir, int(seed), i, d, options) for i, d in enumerate(targets)]
     real_files = speech_files(real_speech) if real_speech else []
     groups = [(group, copy) for copy in range(int(real_copies))
               for group in plan_real(real_files, seed, copy=copy)]
     for i, (group, copy) in enumerate(groups):
-        tasks.append((out_dir, int(seed), i, (group, copy), styles))
+        tasks.append((out_dir, int(seed), i, (group, copy), options))
         targets.append(sum(soundfile.info(p).duration + 1.0 for p in group))
     started = time.monotonic()
     summaries = []
@@ -472,7 +492,7 @@ def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()
         if bar is not None:
             bar.close()
     summaries.sort(key=lambda s: s['file'])
-    manifest = _manifest(summaries, minutes, seed)
+    manifest = _manifest(summaries, minutes, seed, pauses)
     manifest['teacher']['styles_drawn'] = styles or sorted(motion.STYLES)
     manifest['real_speech'] = {'files': len(real_files), 'copies': int(real_copies),
                                'folders': [os.path.basename(os.path.normpath(p))
@@ -484,7 +504,7 @@ def synth_corpus(out_dir, minutes, seed=0, jobs=1, progress=True, real_speech=()
     return manifest
 
 
-def _manifest(summaries, minutes, seed):
+def _manifest(summaries, minutes, seed, pauses=SILENCE_SECONDS):
     onsets = [e for s in summaries for e in s['onset_errors']]
     offsets = [e for s in summaries for e in s['offset_errors']]
     return {
@@ -519,7 +539,7 @@ def _manifest(summaries, minutes, seed):
             'accents': list(speech.ACCENTS), 'variants': list(speech.VARIANTS),
             'voices_used': sorted({s['voice'] for s in summaries}),
             'rate_wpm': list(RATE_WPM), 'pitch': list(PITCH),
-            'silence_between_sentences_s': list(SILENCE_SECONDS),
+            'silence_between_sentences_s': list(pauses),
             'clip_seconds': list(CLIP_SECONDS),
             'texts': 'gesture_node.data.synth.texts grammar (written for this project)',
             'phoneme_timing': {
@@ -603,6 +623,11 @@ def add_arguments(parser):
                         help='teacher styles the clips draw from (default: all of '
                              f'{", ".join(sorted(motion.STYLES))}); one style gives a corpus '
                              'of one consistent speaker')
+    parser.add_argument('--pauses', nargs=2, type=float, default=list(SILENCE_SECONDS),
+                        metavar=('MIN', 'MAX'),
+                        help='seconds of silence between sentences (default '
+                             f'{SILENCE_SECONDS[0]:g} {SILENCE_SECONDS[1]:g}); short pauses give '
+                             'continuous speech, as in a monologue')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
@@ -610,7 +635,8 @@ def main(args):
     """Run ``gesture synth-corpus`` with parsed ``args``; print a one-line summary."""
     manifest = synth_corpus(args.output, args.minutes, seed=args.seed, jobs=args.jobs,
                             progress=not args.no_progress, real_speech=args.real_speech,
-                            real_copies=args.real_speech_copies, styles=args.styles)
+                            real_copies=args.real_speech_copies, styles=args.styles,
+                            pauses=args.pauses)
     print(f'{args.output}: {len(manifest["clips"])} clips, {manifest["minutes"]:.2f} min in '
           f'{manifest["wall_time_s"]:.1f} s; r(jawOpen, loudness) = '
           f'{manifest["metrics"]["r_jaw_loudness_mean"]:.2f}')
