@@ -284,6 +284,10 @@ class GestureModel:
                 b = min(t, end + r)
                 pieces.append([o[start - a:end - a] for o in self._run_window(x[a:b])])
             parts = [np.concatenate(column) for column in zip(*pieces)]
+        return self._physical(parts)
+
+    def _physical(self, parts):
+        """Normalised (T, C) face, body, hands outputs -> physical units, face in [0, 1]."""
         face, body, hands = (self.output_normalizers[name].invert(o)
                              for name, o in zip(OUTPUT_NAMES, parts))
         return np.clip(face, 0.0, 1.0), body, hands
@@ -329,11 +333,9 @@ class GestureModel:
             outputs = self._run_window(self.input_normalizer.apply(window).astype(np.float32))
             for column, o in zip(columns, outputs):
                 column.append(o[t - a])
-        dims = [len(self.output_normalizers[name]) for name in OUTPUT_NAMES]
-        face, body, hands = (self.output_normalizers[name].invert(
-            np.array(column, np.float32).reshape(len(column), dim))
-            for name, column, dim in zip(OUTPUT_NAMES, columns, dims))
-        return np.clip(face, 0.0, 1.0), body, hands
+        return self._physical([np.array(column, np.float32).reshape(
+            len(column), len(self.output_normalizers[name]))
+            for name, column in zip(OUTPUT_NAMES, columns)])
 
     def generate(self, mfcc, chunk_frames=None, sigma=SMOOTHING_SIGMA, on_skeleton=True):
         """

@@ -36,6 +36,7 @@ import os
 import shutil
 
 from gesture_node import frames
+from gesture_node.audio import features
 from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
 from gesture_node.model import runtime
@@ -116,7 +117,8 @@ def main(args):
     """Run ``gesture make-live``."""
     card = make_live(args.model, args.output, args.lookahead_ms, args.name)
     ms = card['lookahead'] * 1000.0 / frames.FPS
+    front_end_ms = card_mod.card_front_end(card).latency_samples * 1000.0 / features.SAMPLE_RATE
     print(f'{args.output}: windowed live model of {args.model}, lookahead {card["lookahead"]} '
-          f'frames ({ms:.0f} ms; due {ms + 64:.0f} ms after its audio), card '
+          f'frames ({ms:.0f} ms; due {ms + front_end_ms:.0f} ms after its audio), card '
           f'{card_mod.card_path(args.output)}')
     return 0
