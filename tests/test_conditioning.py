@@ -232,3 +232,15 @@ def test_a_conditioned_model_fine_tuned_from_a_prosody_model(tmp_path):
                   init_model=str(tmp_path / 'wide.onnx'), progress=False)
     again = cli.export_run(str(tmp_path / 'again'), str(tmp_path / 'again.onnx'))
     assert again['model_config']['styles'] == list(STYLES) and again['model_config']['energy']
+
+
+def test_the_bench_runs_torch_and_onnxruntime_on_a_conditioned_model(conditioned):
+    """gesture bench compares the two engines on the same input, conditioning channels too."""
+    pytest.importorskip('torch')
+    from gesture_node.bench import inference
+    from gesture_node.model import export
+    generator = export.load_generator_from_onnx(conditioned).eval()
+    result, model, _ = inference.bench_generators(conditioned, generator, 2.0)
+    assert model.network_input(np.zeros((3, model.input_dim), np.float32)).shape == (
+        3, model.input_dim + len(STYLES) + 1)
+    assert result['generator_realtime_factor'] > 0 and result['onnxruntime_over_torch'] > 0

@@ -72,7 +72,7 @@ def bench_generators(model_path, generator, seconds):
               'generator_frames_per_s': len(mfcc) / ort_s}
     import torch
     torch.set_num_threads(1)
-    x = torch.from_numpy(normalised.T[None].copy())
+    x = torch.from_numpy(model.network_input(normalised).T[None].copy())
     with torch.no_grad():
         torch_s = best_of(lambda: generator(x), 5)
     result['torch_realtime_factor'] = seconds / torch_s
@@ -80,7 +80,7 @@ def bench_generators(model_path, generator, seconds):
     # The streaming window (2R + 1 frames, rounded to the pooling grid): overhead-bound.
     n = (2 * model.receptive_field + 1 + 7) // 8 * 8
     window = normalised[:n]
-    window_t = torch.from_numpy(window.T[None].copy())
+    window_t = torch.from_numpy(model.network_input(window).T[None].copy())
     ort_w = best_of(lambda: model.run_normalized(window), 20)
     with torch.no_grad():
         torch_w = best_of(lambda: generator(window_t), 20)

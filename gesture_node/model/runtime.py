@@ -336,11 +336,16 @@ class GestureModel:
         self._condition = ((np.asarray(raw, np.float32) - self._condition_mean)
                            / self._condition_std).astype(np.float32)
 
+    def network_input(self, x):
+        """(T, C) normalised features -> the network's (T, C + conditioning) input rows."""
+        if not self._condition.size:
+            return x
+        return np.concatenate(
+            [x, np.broadcast_to(self._condition, (len(x), self._condition.size))], axis=1)
+
     def _run_window(self, x):
         """One network run on (T, 28) normalised frames; normalised (T, C) outputs."""
-        if self._condition.size:
-            x = np.concatenate(
-                [x, np.broadcast_to(self._condition, (len(x), self._condition.size))], axis=1)
+        x = self.network_input(x)
         out = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: np.ascontiguousarray(x.T[None])})
         return [o[0].T for o in out]
 
