@@ -235,7 +235,7 @@ def test_a_conditioned_model_fine_tuned_from_a_prosody_model(tmp_path):
 
 
 def test_the_bench_runs_torch_and_onnxruntime_on_a_conditioned_model(conditioned):
-    """gesture bench compares the two engines on the same input, conditioning channels too."""
+    """The bench compares the two engines on the same input, conditioning channels too."""
     pytest.importorskip('torch')
     from gesture_node.bench import inference
     from gesture_node.model import export

@@ -197,7 +197,16 @@ def test_out_of_reach_is_the_closest_reachable_within_limits_and_speed(maps):
     errors = solver.errors(x, *behind)
     assert 0.0 < errors['left_upper_arm'] < math.radians(90)
     # the limit that stops it is reported as clipping by the check
-    assert robot_check.Checker(jm)._clipped(x)['left_upper_arm']
+    checker = robot_check.Checker(jm)
+    assert checker._clipped(x, None)['left_upper_arm']
+    # so is a frame where a joint moved by the whole velocity bound: the robot cannot keep up
+    checker.solver.reset()
+    first = checker.frame(checker.solver, *robot_check.pose_frame(
+        robot_check.POSES['elbows_bent']))[1]
+    assert not first['left_upper_arm'] and not first['left_forearm']
+    errors, clipped = checker.frame(checker.solver, *robot_check.pose_frame(
+        robot_check.POSES['arms_raised_forward']))
+    assert clipped['left_upper_arm'] and errors['left_upper_arm'] > 5.0
     assert FRAME_S == pytest.approx(1 / 15)
 
 

@@ -231,11 +231,48 @@ def test_motion_loss_charges_how_much_the_arms_move_not_when():
     assert float(steps.motion_loss(*_arms(late), batch, ones)) == 0.0
 
 
+def _head(angle_of_t, axis=2):
+    """Return a (1, 42, T) body tensor, zero but for the head rotation about one axis (rad)."""
+    body = torch.zeros(1, 42, len(angle_of_t))
+    body[0, steps.HEAD_CHANNELS[axis]] = torch.as_tensor(angle_of_t).float()
+    return body
+
+
+def test_head_terms_charge_when_and_how_far_the_head_turns_not_which_way():
+    from gesture_node.evaluate import metrics
+    ones = {'body': torch.ones(1, 42, 1), 'hands': torch.ones(1, 126, 1)}   # scales: radians
+    # a steady turn of 0.2 rad in 15 steps: 0.2 rad/s; the metric's speed is in degrees/s
+    turn = np.linspace(0, 0.2, 16)
+    seq = frames.GestureSequence.from_decoder_vectors(
+        np.zeros((16, 52), np.float32), _head(turn)[0].numpy().T, np.zeros((16, 126), np.float32))
+    profile = steps.head_speed_profile(_head(turn), ones)[0].numpy()
+    np.testing.assert_allclose(profile, 0.2, rtol=1e-3)
+    assert float(profile.mean()) == pytest.approx(np.radians(metrics.head_motion(seq)[1]),
+                                                  rel=1e-3)
+    nod = np.r_[np.zeros(8), np.linspace(0, 0.1, 5), np.full(11, 0.1)]
+    late = np.r_[np.zeros(12), np.linspace(0, 0.1, 5), np.full(7, 0.1)]
+    batch = {'body': _head(nod), 'body_mask': torch.ones(1, 42, 24)}
+    mirrored = _head(-nod)                        # the same nod the other way: no charge
+    assert float(steps.head_speed_loss(mirrored, batch, ones)) < 1e-4
+    assert float(steps.head_spread_loss(mirrored, batch, ones)) < 1e-6
+    assert float(steps.head_spread_loss(_head(-nod, axis=0), batch, ones)) > 0.01
+    # 0.27 s late: 0.375 rad/s off on the 8 of 23 steps where one of the two nods moves
+    assert float(steps.head_speed_loss(_head(late), batch, ones)) == pytest.approx(
+        0.375 * 8 / 23, rel=1e-3)
+    still = float(steps.head_spread_loss(_head(np.zeros(24)), batch, ones))
+    assert still == pytest.approx(float(np.std(nod)) / 3, rel=1e-3)     # one axis of three
+    batch['body_mask'][:, steps.HEAD_CHANNELS] = 0    # no head target: no charge, no NaN
+    assert float(steps.head_speed_loss(_head(late), batch, ones)) == 0.0
+    assert float(steps.head_spread_loss(_head(late), batch, ones)) == 0.0
+
+
 def test_the_speed_and_motion_terms_train_and_are_logged(toy_data, tmp_path):
     run = str(tmp_path / 'run')
     result = trainer.train(toy_data, run, progress=False,
-                           config=tiny_config(tmp_path, loss={'speed': 100.0, 'motion': 50.0}))
-    for term in ('speed', 'motion'):
+                           config=tiny_config(tmp_path, loss={'speed': 100.0, 'motion': 50.0,
+                                                              'head_speed': 20.0,
+                                                              'head_spread': 50.0}))
+    for term in ('speed', 'motion', 'head_speed', 'head_spread'):
         assert np.isfinite(result['losses'][term]) and term in result['val']
         assert all(r[term] != '' for r in log_rows(run)) and log_rows(run, 'val')[0][term]
     with open(REPO / 'config' / 'train' / 'speed.yaml') as f:

@@ -22,7 +22,8 @@ real speech (``../shared/data/speech/real``: LibriSpeech and AMI clips no model 
 on). Reported per robot (``retarget_ROBOT_*``) and as the worst over robots (the targets):
 
 - direction error, upper arm and forearm (both sides), median and p90 over the frames no limit
-  clips, and the share of frames clipped; head direction median where the head has pan and
+  clips (a position limit, or in the speech the velocity limit: robot_check), and the share of
+  frames clipped; head direction median where the head has pan and
   tilt (Baxter's only pans: reported, not a target);
 - the commands after the safety filter at the map's rate: limit violations (position,
   velocity, acceleration) and the largest step over what the velocity limit allows;

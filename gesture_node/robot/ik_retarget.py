@@ -238,6 +238,11 @@ class KinematicRetargeter:
         pin.framesForwardKinematics(pm, data, self._q(x))
         return data.oMf
 
+    @property
+    def previous(self):
+        """Return the last frame's solution (None before the first frame or after a reset)."""
+        return None if self._previous is None else self._previous.copy()
+
     def reset(self):
         """Forget the previous frame: the next solve starts cold from the rest pose."""
         self._previous = None

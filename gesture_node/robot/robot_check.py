@@ -21,8 +21,9 @@ sequences, the kinematic retargeting is solved (poses cold from the rest pose, s
 frame by frame, as the node does) and the angle between the robot's and the person's direction
 is measured per segment (upper arm, forearm, hand: in the chest frame) and for the head's
 forward axis. A segment is *clipped* in a frame when a joint of its chain sits at a limit, i.e.
-the robot's range does not allow the pose; the error statistics are given over all frames and
-over the unclipped ones, the clipped share separately.
+the robot's range does not allow the pose, or (sequences) moved by the most its velocity limit
+allows in one frame, i.e. the robot cannot follow that fast; the error statistics are given
+over all frames and over the unclipped ones, the clipped share separately.
 """
 
 import json
@@ -39,6 +40,7 @@ from gesture_node.robot.ik_retarget import COLD_ITERATIONS
 from gesture_node.robot.ik_retarget import KinematicRetargeter
 
 AT_LIMIT = 1e-3      # rad: a joint this close to a limit counts as clipped
+AT_SPEED_LIMIT = 1e-6    # rad: a frame's step this close to the velocity bound counts as clipped
 
 # Built-in poses: per arm (upper arm direction, forearm direction) in the person's torso frame
 # (x forward, y left, z up; the right arm's y is mirrored) and head (yaw, pitch, roll) in deg.
@@ -116,18 +118,21 @@ class Checker:
             joints = {j.name for j in model.chain(spec.torso_link, end)}
             self.chains[name] = [k for k, n in enumerate(self.solver.names) if n in joints]
 
-    def _clipped(self, x):
+    def _clipped(self, x, previous):
         lower, upper = self.solver.lower, self.solver.upper
         at = (np.abs(x - lower) < AT_LIMIT) | (np.abs(x - upper) < AT_LIMIT)
+        if previous is not None:
+            at |= np.abs(x - previous) > self.solver.max_step - AT_SPEED_LIMIT
         return {name: bool(at[idx].any()) for name, idx in self.chains.items()}
 
     def frame(self, solver, body, head_rotation, hands):
         """(errors deg, clipped) per segment for one frame solved by ``solver``."""
+        previous = solver.previous
         x = solver.solve(body, head_rotation, hands)
         if not np.isfinite(x).all():
             return None
         errors = solver.errors(x, body, head_rotation, hands)
-        return {k: math.degrees(v) for k, v in errors.items()}, self._clipped(x)
+        return {k: math.degrees(v) for k, v in errors.items()}, self._clipped(x, previous)
 
     def poses(self):
         """Return dict pose -> {segment: (error deg, clipped)}."""

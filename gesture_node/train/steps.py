@@ -24,6 +24,8 @@ from gesture_node.train.batches import to_tensors
 
 # Body channels of the six arm joints (x, y, z each), the joints metrics.arm_speed averages.
 ARM_CHANNELS = [3 * j + k for j in metrics.ARM_JOINTS for k in range(3)]
+# Body channels of the head's rotation (axis-angle, radians), after the 13 keypoints.
+HEAD_CHANNELS = list(range(3 * frames.SHAPES['body'][0], 3 * frames.SHAPES['body'][0] + 3))
 
 
 # -- losses -----------------------------------------------------------------------------------
@@ -54,12 +56,15 @@ class LocalMeans:
 LOCAL = LocalMeans()
 
 
-def reconstruction_losses(outputs, batch, scales, speed=False, motion=False, means=LOCAL):
+def reconstruction_losses(outputs, batch, scales, speed=False, motion=False, head=False,
+                          means=LOCAL):
     """
     Masked L2 (face) and L1 (body, hands) errors, each the mean over valid entries.
 
     ``speed``: also the arm-speed term (:func:`speed_loss`), as ``losses['speed']``;
     ``motion``: the amount-of-motion term (:func:`motion_loss`), as ``losses['motion']``;
+    ``head``: the head terms (:func:`head_speed_loss`, :func:`head_spread_loss`), as
+    ``losses['head_speed']`` and ``losses['head_spread']``;
     ``means``: how a masked mean is taken (over this batch, or the global batch of a
     distributed run).
     """
@@ -73,6 +78,9 @@ def reconstruction_losses(outputs, batch, scales, speed=False, motion=False, mea
         losses['speed'] = speed_loss(outputs[1], outputs[2], batch, scales, means)
     if motion:
         losses['motion'] = motion_loss(outputs[1], outputs[2], batch, scales, means)
+    if head:
+        losses['head_speed'] = head_speed_loss(outputs[1], batch, scales, means)
+        losses['head_spread'] = head_spread_loss(outputs[1], batch, scales, means)
     return losses
 
 
@@ -127,6 +135,67 @@ def motion_loss(body, hands, batch, scales, means=None):
     return (means or LOCAL).batch_mean((mean[0] - mean[1]).abs())
 
 
+def _head_rotation(body, scales):
+    """(B, 3, T) head rotation in radians from (B, C, T) normalised body outputs."""
+    return body[:, HEAD_CHANNELS] * scales['body'][:, HEAD_CHANNELS]
+
+
+def _head_valid(batch):
+    """(B, T) 1 where the head rotation target is valid."""
+    return batch['body_mask'][:, HEAD_CHANNELS].amin(dim=1)
+
+
+def head_speed_profile(body, scales):
+    """
+    Head angular speed per frame step, (B, T - 1), rad/s.
+
+    The training twin of ``metrics.head_motion``'s speed: the rotation-vector difference, which
+    for the few degrees a head turns between frames is the angle of the relative rotation to
+    well under 1 %.
+    """
+    step = _head_rotation(body, scales).diff(dim=2)
+    return (step.pow(2).sum(dim=1) + 1e-10).sqrt() * frames.FPS
+
+
+def head_speed_loss(body, batch, scales, means=LOCAL):
+    """
+    L1 between the predicted and the target head-speed profiles (``loss.head_speed``).
+
+    The head's counterpart of :func:`speed_loss`: when a nod or a turn happens follows the
+    audio, which way the teacher turns is its free choice, and position L1 pays least for a
+    head that hardly moves.
+    """
+    valid = _head_valid(batch)
+    valid = torch.minimum(valid[:, 1:], valid[:, :-1])
+    error = (head_speed_profile(body, scales) - head_speed_profile(batch['body'], scales)).abs()
+    return (error * valid).sum() / means.denominator(valid.sum()).clamp_min(1e-8)
+
+
+def head_spread_loss(body, batch, scales, means=LOCAL):
+    """
+    L1 between the predicted and the target spread of the head's pose (``loss.head_spread``).
+
+    Per window and axis, the standard deviation (radians) of the head rotation over the valid
+    frames: how far the head turns away from its mean pose in the window, whichever way.
+    """
+    valid = _head_valid(batch).unsqueeze(1)
+    count = valid.sum(dim=2).clamp_min(1.0)
+
+    def spread(rotation):
+        mean = (rotation * valid).sum(dim=2, keepdim=True) / count.unsqueeze(2)
+        return ((((rotation - mean) * valid).pow(2).sum(dim=2) / count) + 1e-10).sqrt()
+
+    error = (spread(_head_rotation(body, scales))
+             - spread(_head_rotation(batch['body'], scales))).abs().mean(dim=1)
+    has_head = (valid.sum(dim=2)[:, 0] > 1).to(error.dtype)
+    return (error * has_head).sum() / means.denominator(has_head.sum()).clamp_min(1e-8)
+
+
+def uses_head_terms(weights):
+    """Tell whether the config's ``loss`` section weighs either head term."""
+    return weights.get('head_speed', 0) > 0 or weights.get('head_spread', 0) > 0
+
+
 def weighted_total(losses, weights):
     """Sum of ``losses`` times their ``weights`` (config ``loss`` section)."""
     return sum(weights[k] * v for k, v in losses.items())
@@ -151,7 +220,8 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights, m
     """
     face, body, hands = generator(batch['mfcc'])
     rec = reconstruction_losses((face, body, hands), batch, scales, speed=weights['speed'] > 0,
-                                motion=weights['motion'] > 0, means=means)
+                                motion=weights['motion'] > 0, head=uses_head_terms(weights),
+                                means=means)
     loss_g = weighted_total(rec, weights)
     losses = {k: v.item() for k, v in rec.items()}
     if discriminator is not None:
@@ -183,7 +253,8 @@ def validate(generator, data, stats, scales, weights, device, batch_size, dtype=
             b = to_tensors(batch, device, dtype)
             losses = reconstruction_losses(generator(b['mfcc']), b, scales,
                                            speed=weights['speed'] > 0,
-                                           motion=weights['motion'] > 0)
+                                           motion=weights['motion'] > 0,
+                                           head=uses_head_terms(weights))
             n = batch['mfcc'].shape[0]
             for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + float(value) * n
