@@ -21,8 +21,11 @@ Records the namespace's network interfaces, starts the real daemon (``reachy-min
 --headless --no-media`` on 127.0.0.1, telemetry off) from ``--daemon`` (build/reachy-venv),
 then ``gesture run reachy --audio SPEECH`` against it, and while the speech plays reads
 ``/api/state/full`` every ``--poll-ms`` and listens (rclpy) to the gesture node's
-``gesture/body`` stamps and the reachy_mini node's ``reachy_mini/targets``. Everything ends by
-itself; the record is one JSON file (``--out``).
+``gesture/body`` stamps and the reachy_mini node's ``reachy_mini/targets``. With
+``--restart-at S`` the daemon is stopped S seconds of audio time after frame 0 and a new one
+started on the same port while the graph goes on (``record['restart']``: when it stopped and
+when the new one served; polling errors in between are ``record['restart_errors']``).
+Everything ends by itself; the record is one JSON file (``--out``).
 """
 
 import argparse
@@ -139,6 +142,8 @@ def main(argv=None):
     parser.add_argument('--poll-ms', type=float, default=20.0)
     parser.add_argument('--out', required=True)
     parser.add_argument('--logs', required=True, help='folder for the daemon and graph logs')
+    parser.add_argument('--restart-at', type=float, default=None,
+                        help='restart the daemon at this audio time (s after frame 0)')
     args = parser.parse_args(argv)
     logs = pathlib.Path(args.logs)
     record = {'interfaces': interfaces(), 'states': [], 'errors': []}
@@ -156,12 +161,21 @@ def main(argv=None):
             stdout=open(logs / 'graph.log', 'wb'), stderr=subprocess.STDOUT,
             start_new_session=True)
         end = time.monotonic() + args.seconds
+        errors = record['errors']
         while time.monotonic() < end:
+            if (args.restart_at is not None and 'restart' not in record and listener.body
+                    and time.time() >= min(listener.body) + args.restart_at):
+                record['restart'] = {'stopped': time.time()}
+                stop(daemon)
+                errors = record['restart_errors'] = []
+                daemon = start_daemon(args.daemon, args.port, logs / 'daemon.log')
+                record['restart']['serving'] = time.time()
             try:
                 state = client.state()
                 record['states'].append([time.time(), state])
+                errors = record['errors']
             except DaemonError as e:
-                record['errors'].append(str(e))
+                errors.append(str(e))
             time.sleep(args.poll_ms / 1e3)
         record['graph_alive'] = graph.poll() is None
         record['load'] = [os.getloadavg()[0], os.cpu_count()]

@@ -235,18 +235,38 @@ def test_node_keeps_running_with_no_daemon_and_says_why(ros_context):
 SENTENCES = ('Hello! I am a little robot, and I move my head and my antennas when I talk.',
              'Then I stop for a moment, and I go on talking with you about the weather.')
 PAUSE_S = 2.5
+# After the first two sentences and a silence, a long stretch of speech during which the test
+# restarts the daemon (RESTART_AT_S into it): the node must come back to it by itself.
+GAP_S = 10.0
+LONG_SPEECH = ('While the robot talks, its daemon may be restarted by somebody else.',
+               'The gesture node then keeps running, says the daemon is unreachable,',
+               'and tries again every second until it answers, and then goes on moving.',
+               'This sentence and the next ones give it enough speech to show that.',
+               'A restarted simulation takes about twenty seconds to serve again,',
+               'so the talk goes on for a good while, as people in a meeting do.')
+LONG_REPEATS = 2
+RESTART_AT_S = 3.0
 
 
 def speech_with_a_pause(path):
-    """Write two spoken sentences with PAUSE_S of silence between; return their intervals."""
+    """
+    Write the test speech; return (its three spoken intervals, the pause between the first two).
+
+    Two sentences with PAUSE_S of silence between, GAP_S of silence, then LONG_SPEECH
+    (LONG_REPEATS times) and a second of silence.
+    """
     from gesture_node.audio import io
     from gesture_node.audio.tts import speak
     a, b = (io.normalize_loudness(speak(s), 16000) for s in SENTENCES)
+    long = io.normalize_loudness(speak(' '.join(LONG_SPEECH * LONG_REPEATS)), 16000)
     silence = np.zeros(int(PAUSE_S * 16000), np.float32)
-    io.write_wav(path, np.concatenate([a, silence, b, np.zeros(16000, np.float32)]), 16000)
+    gap = np.zeros(int(GAP_S * 16000), np.float32)
+    io.write_wav(path, np.concatenate([a, silence, b, gap, long, np.zeros(16000, np.float32)]),
+                 16000)
     first = len(a) / 16000.0
-    return [(0.0, first), (first + PAUSE_S, first + PAUSE_S + len(b) / 16000.0)], \
-        (first, first + PAUSE_S)
+    second = (first + PAUSE_S, first + PAUSE_S + len(b) / 16000.0)
+    third = (second[1] + GAP_S, second[1] + GAP_S + len(long) / 16000.0)
+    return [(0.0, first), second, third], (first, first + PAUSE_S)
 
 
 def namespaces_work():
@@ -271,15 +291,17 @@ def sim_session(tmp_path_factory):
     session = [sys.executable, str(REPO / 'tests' / 'reachy_sim_session.py'), '--daemon',
                str(DAEMON), '--port', '8765', '--speech', str(folder / 'speech.wav'),
                '--seconds', str(speech[-1][1] + 12.0), '--out', str(out), '--logs',
-               str(folder)]
+               str(folder), '--restart-at', str(speech[2][0] + RESTART_AT_S)]
     command = 'ip link set lo up && exec "$@"'
     done = subprocess.run(['unshare', '--net', '--', 'sh', '-c', command, 'sh', *session],
-                          capture_output=True, text=True, timeout=240,
+                          capture_output=True, text=True, timeout=400,
                           env=dict(os.environ, REACHY_MINI_TELEMETRY='0', DO_NOT_TRACK='1'))
     logs = ''.join(f'\n--- {p.name}\n{p.read_text(errors="replace")[-3000:]}'
                    for p in sorted(folder.glob('*.log')))
     assert done.returncode == 0, done.stdout + done.stderr + logs
-    return json.loads(out.read_text()), speech, pause, logs
+    record = json.loads(out.read_text())
+    record['graph_log'] = (folder / 'graph.log').read_text(errors='replace')
+    return record, speech, pause, logs
 
 
 def _series(record, t0, delay_s=0.1):
@@ -354,8 +376,27 @@ def test_sim_head_and_antennas_move_with_speech_and_rest_in_the_pause(sim_sessio
     assert lag('left_antenna', antennas[moving, 0]) < 0.4
     assert lag('pitch', head[moving, 1]) < 0.4
     # After the speech the node releases the robot at rest.
-    after = times > speech[1][1] + 2.0
+    after = window(speech[1][1] + 2.0, speech[2][0])
     assert after.sum() > 10 and np.abs(head[after]).max() < 1.0 * DEG
+
+
+def test_sim_daemon_restart_mid_speech_and_the_node_comes_back(sim_session):
+    """The real daemon stopped and started again while the robot talks: the node reconnects."""
+    record, speech, _, logs = sim_session
+    restart = record['restart']
+    assert 'serving' in restart, logs
+    assert 'stopped: done' in record['graph_log'], logs       # the graph ran to the file's end
+    t0 = min(record['body_stamps'])
+    times, head, antennas = _series(record, t0)
+    # the states the new daemon served while the long speech still went on
+    back = (times > restart['serving'] - t0 + 2.0) & (times < speech[2][1])
+    assert back.sum() > 50, (restart, speech[2], logs)
+    assert np.abs(head[back]).mean() > 1.0 * DEG and head[back].std(axis=0).max() > 0.1 * DEG
+    assert np.ptp(antennas[back], axis=0).min() > 0.1
+    # the node said so: unreachable while the daemon was gone, reachable again after
+    said = record['graph_log']
+    assert 'unreachable' in said or 'retrying every' in said, said[-3000:]
+    assert 'reachable again' in said, said[-3000:]
 
 
 def test_shipped_config_is_the_defaults_and_a_valid_params_file(ros_context):
