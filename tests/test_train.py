@@ -260,7 +260,11 @@ def test_head_terms_charge_when_and_how_far_the_head_turns_not_which_way():
     assert float(steps.head_speed_loss(_head(late), batch, ones)) == pytest.approx(
         0.375 * 8 / 23, rel=1e-3)
     still = float(steps.head_spread_loss(_head(np.zeros(24)), batch, ones))
-    assert still == pytest.approx(float(np.std(nod)) / 3, rel=1e-3)     # one axis of three
+    rms = float(np.sqrt(np.mean(nod ** 2)))
+    assert still == pytest.approx(rms / 3, rel=1e-3)           # one axis of three
+    # a pose held away from the mean counts as much as motion does
+    held = float(steps.head_spread_loss(_head(np.full(24, rms)), batch, ones))
+    assert held < 1e-4
     batch['body_mask'][:, steps.HEAD_CHANNELS] = 0    # no head target: no charge, no NaN
     assert float(steps.head_speed_loss(_head(late), batch, ones)) == 0.0
     assert float(steps.head_spread_loss(_head(late), batch, ones)) == 0.0

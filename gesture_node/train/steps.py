@@ -175,19 +175,21 @@ def head_spread_loss(body, batch, scales, means=LOCAL):
     """
     L1 between the predicted and the target spread of the head's pose (``loss.head_spread``).
 
-    Per window and axis, the standard deviation (radians) of the head rotation over the valid
-    frames: how far the head turns away from its mean pose in the window, whichever way.
+    Per window and axis, the root mean square (radians) of the head rotation's distance from
+    the data's mean pose (the normalised outputs' zero) over the valid frames: how far the head
+    turns away, by nods and turns within the window and by the pose it holds, whichever way.
+    Position L1 pays least for a head that keeps to the mean where the direction is the
+    teacher's free choice; this term pays for the size.
     """
     valid = _head_valid(batch).unsqueeze(1)
     count = valid.sum(dim=2).clamp_min(1.0)
 
     def spread(rotation):
-        mean = (rotation * valid).sum(dim=2, keepdim=True) / count.unsqueeze(2)
-        return ((((rotation - mean) * valid).pow(2).sum(dim=2) / count) + 1e-10).sqrt()
+        return ((rotation * valid).pow(2).sum(dim=2) / count + 1e-10).sqrt()
 
     error = (spread(_head_rotation(body, scales))
              - spread(_head_rotation(batch['body'], scales))).abs().mean(dim=1)
-    has_head = (valid.sum(dim=2)[:, 0] > 1).to(error.dtype)
+    has_head = (valid.sum(dim=2)[:, 0] > 0).to(error.dtype)
     return (error * has_head).sum() / means.denominator(has_head.sum()).clamp_min(1e-8)
 
 
