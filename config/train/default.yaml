@@ -53,6 +53,8 @@ loss:
                             # and turns, not which way; 0 = the paper's objective
   head_spread: 0.0          # L1 of each window's head-pose spread (rms distance from the
                             # data's mean pose per axis, rad): how far it turns, whichever way
+  pose_spread: 0.0          # L1 of each window's arm and hand distance from the data's mean
+                            # pose (m, as L1div): how far the hands go and hold, whichever way
 
 optimizer:                  # Adam for generator and discriminator
   lr: 0.0005

@@ -22,7 +22,8 @@ import threading
 
 
 LOG_COLUMNS = ('iteration', 'wall_time', 'split', 'total', 'face', 'body', 'hands',
-               'adversarial', 'discriminator', 'speed', 'motion', 'head_speed', 'head_spread')
+               'adversarial', 'discriminator', 'speed', 'motion', 'head_speed', 'head_spread',
+               'pose_spread')
 SHORT_NAMES = {'adversarial': 'adv', 'discriminator': 'D'}    # progress bar labels
 
 
