@@ -150,6 +150,7 @@ def main(argv=None):
     live.add_argument('default')
     live.add_argument('live')
     live.add_argument('folders', nargs='+')
+    live.add_argument('--describe', default='', help="the card's line saying what the speech is")
     args = parser.parse_args(argv)
     if args.command == 'styles':
         model = runtime.GestureModel.load(args.model)
@@ -160,6 +161,7 @@ def main(argv=None):
     else:
         report = live_fidelity(runtime.GestureModel.load(args.default),
                                runtime.GestureModel.load(args.live), args.folders)
+        report['speech'] = args.describe or report['speech']
         evaluation.record_in_card(args.live, 'live_fidelity/validation', report)
         print(f'{args.live}: metrics.live_fidelity/validation, change in %: '
               f'{report["relative_percent"]}')
