@@ -60,5 +60,9 @@ def test_section_figures_on_a_sentence(tmp_path):
     assert result['reachy_head_range_ratio'] >= 0.8
     assert result['swayroll_reimpl_head_self_shift'] is not None
     assert result['swayroll_reimpl_speed_speech_dps'] > result['reachy_speed_speech_dps']
+    # head_gain 2 doubles the head's motion (where the limits leave room: a sentence's few deg)
+    doubled = np.array(result['reachy_head_gain2_head_std_deg'])
+    assert np.all(doubled >= 1.5 * np.array(result['reachy_head_std_deg']))
+    assert '| the same, head_gain 2 |' in robot_stacks.format_table(result)
     if result.get('nao_reason') is None:
         assert result['nao_lag_median_ms'] <= 100.0

@@ -38,6 +38,8 @@ Pollen's SwayRollRT (gesture_node/bench/sway_roll_reimpl.py, from its documented
 * ``reachy_head_range_ratio``: the robot's head range (5-95 % per axis, pitch and roll) over
   the model's (the mapping's targets before the limits): the mapping must not lose the
   model's motion; ``reachy_limit_violations``: targets outside Pollen's limits (0);
+* ``reachy_head_gain2_*``: the same figures with the node's ``head_gain`` at 2 (default 1),
+  what a team that wants a livelier head than the model's gets today;
 * latency from audio to target: SwayRollRT's output needs its 50 ms hop; the Reachy Mini
   node plays frames at stamp + delay_s (0.1 s) on the audio clock, so with audio known
   ahead (scheduled) motion and sound are in sync 0.1 s after the audio is handed over; from a
@@ -66,6 +68,7 @@ from gesture_node.robot import naoqi
 from gesture_node.robot import reachy_mini as rm
 
 GRID_HZ = 50.0
+SHOWN_HEAD_GAIN = 2.0   # the third column: the reachy_mini node's head_gain parameter at 2
 PROMINENCE = 0.1        # of the 95th-percentile angular speed
 DEG = 180.0 / math.pi
 TARGETS = {'nao_lag_median_ms': ('<=', 100.0), 'reachy_limit_violations': ('<=', 0.0),
@@ -236,7 +239,7 @@ def run_robot_stacks_bench(speech=None, model_path=None):
     clips = _clips(paths)
     model = runtime.GestureModel.load(model_path or runtime.default_model_path())
     sequences = [model.generate(model.features(clip.audio)) for clip in clips]
-    ours, model_head, sway, violations = [], [], [], 0
+    ours, model_head, sway, gained, violations = [], [], [], [], 0
     for seq, clip in zip(sequences, clips):
         grid, robot, unlimited = reachy_series(seq)
         for row in robot:
@@ -245,6 +248,9 @@ def run_robot_stacks_bench(speech=None, model_path=None):
                                                    t['target_body_yaw'], t['target_antennas']))
         ours.append((grid, _world_head(robot)))
         model_head.append(_world_head(unlimited))
+        grid, robot, _ = reachy_series(seq, rm.ReachyMiniStream(
+            rm.ReachyMiniMapper(head_gain=SHOWN_HEAD_GAIN), delay_s=0.0))
+        gained.append((grid, _world_head(robot)))
         times, angles = sway_roll_reimpl.sway(clip.audio)
         sway_grid = np.arange(times[0], times[-1], 1.0 / GRID_HZ)
         sway.append((sway_grid, _resample(times, angles, sway_grid)))
@@ -253,6 +259,7 @@ def run_robot_stacks_bench(speech=None, model_path=None):
                                              / features.SAMPLE_RATE, 1),
               'reachy_rate_hz': GRID_HZ, 'reachy_limit_violations': violations}
     result.update(_motion_figures('reachy', ours, clips))
+    result.update(_motion_figures(f'reachy_head_gain{SHOWN_HEAD_GAIN:g}', gained, clips))
     result.update(_motion_figures('swayroll_reimpl', sway, clips))
     robot_all = np.concatenate([h for _, h in ours])
     model_all = np.concatenate(model_head)
@@ -285,20 +292,23 @@ def format_table(result):
             ('head range 5-95 % in speech (deg)', 'head_range_deg', '{}'),
             ('head speed in speech (deg/s)', 'speed_speech_dps', '{:.2f}'),
             ('head speed in pauses (deg/s)', 'speed_pause_dps', '{:.2f}')]
-    lines = ['| | gesture_node → Reachy Mini | SwayRollRT (re-implementation) |',
-             '| --- | --- | --- |']
+    gain = f'reachy_head_gain{SHOWN_HEAD_GAIN:g}'
+    lines = ['| | gesture_node → Reachy Mini | the same, head_gain '
+             f'{SHOWN_HEAD_GAIN:g} | SwayRollRT (re-implementation) |',
+             '| --- | --- | --- | --- |']
     for label, key, fmt in rows:
         cells = []
-        for prefix in ('reachy', 'swayroll_reimpl'):
+        for prefix in ('reachy', gain, 'swayroll_reimpl'):
             value = result.get(f'{prefix}_{key}')
             ci = result.get(f'{prefix}_{key}_ci')
             text = '–' if value is None else fmt.format(value)
             if ci:
                 text += f' ({ci[0]:.3f}–{ci[1]:.3f})'
             cells.append(text)
-        lines.append(f'| {label} | {cells[0]} | {cells[1]} |')
-    lines.append(f'| latency audio → target | {result["reachy_latency_scheduled_ms"]:.0f} ms '
-                 f'scheduled, {result["reachy_latency_live_ms"]:.0f} ms live | '
+        lines.append(f'| {label} | {" | ".join(cells)} |')
+    latency = (f'{result["reachy_latency_scheduled_ms"]:.0f} ms scheduled, '
+               f'{result["reachy_latency_live_ms"]:.0f} ms live')
+    lines.append(f'| latency audio → target | {latency} | {latency} | '
                  f'{result["swayroll_reimpl_latency_ms"]:.0f} ms |')
     return '\n'.join(lines)
 
