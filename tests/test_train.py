@@ -231,23 +231,6 @@ def test_motion_loss_charges_how_much_the_arms_move_not_when():
     assert float(steps.motion_loss(*_arms(late), batch, ones)) == 0.0
 
 
-def test_pose_spread_charges_how_far_the_hands_go_not_which_way():
-    ones = {'body': torch.ones(1, 42, 1), 'hands': torch.ones(1, 126, 1)}
-    hold = np.r_[np.zeros(8), np.linspace(0, 0.15, 5), np.full(11, 0.15)]
-    target_body, target_hands = _arms(hold)
-    batch = {'body': target_body, 'hands': target_hands,
-             'body_mask': torch.ones(1, 42, 24), 'hands_mask': torch.ones(1, 126, 24)}
-    assert float(steps.pose_spread_loss(*_arms(-hold), batch, ones)) < 1e-6   # other way
-    # at the mean pose: the target's mean |x| over the arm and hand coordinates (x only moves)
-    moved = len([c for c in steps.ARM_CHANNELS if c % 3 == 0]) + 42
-    expected = np.abs(hold).mean() * moved / (len(steps.ARM_CHANNELS) + 126)
-    assert float(steps.pose_spread_loss(*_arms(np.zeros(24)), batch, ones)) == pytest.approx(
-        expected, rel=1e-4)
-    batch['body_mask'][..., :] = 0
-    batch['hands_mask'][..., :] = 0               # nothing valid: no charge, no NaN
-    assert float(steps.pose_spread_loss(*_arms(np.zeros(24)), batch, ones)) == 0.0
-
-
 def _head(angle_of_t, axis=2):
     """Return a (1, 42, T) body tensor, zero but for the head rotation about one axis (rad)."""
     body = torch.zeros(1, 42, len(angle_of_t))
@@ -277,11 +260,7 @@ def test_head_terms_charge_when_and_how_far_the_head_turns_not_which_way():
     assert float(steps.head_speed_loss(_head(late), batch, ones)) == pytest.approx(
         0.375 * 8 / 23, rel=1e-3)
     still = float(steps.head_spread_loss(_head(np.zeros(24)), batch, ones))
-    rms = float(np.sqrt(np.mean(nod ** 2)))
-    assert still == pytest.approx(rms / 3, rel=1e-3)           # one axis of three
-    # a pose held away from the mean counts as much as motion does
-    held = float(steps.head_spread_loss(_head(np.full(24, rms)), batch, ones))
-    assert held < 1e-4
+    assert still == pytest.approx(float(np.std(nod)) / 3, rel=1e-3)     # one axis of three
     batch['body_mask'][:, steps.HEAD_CHANNELS] = 0    # no head target: no charge, no NaN
     assert float(steps.head_speed_loss(_head(late), batch, ones)) == 0.0
     assert float(steps.head_spread_loss(_head(late), batch, ones)) == 0.0
@@ -292,9 +271,8 @@ def test_the_speed_and_motion_terms_train_and_are_logged(toy_data, tmp_path):
     result = trainer.train(toy_data, run, progress=False,
                            config=tiny_config(tmp_path, loss={'speed': 100.0, 'motion': 50.0,
                                                               'head_speed': 20.0,
-                                                              'head_spread': 50.0,
-                                                              'pose_spread': 10.0}))
-    for term in ('speed', 'motion', 'head_speed', 'head_spread', 'pose_spread'):
+                                                              'head_spread': 50.0}))
+    for term in ('speed', 'motion', 'head_speed', 'head_spread'):
         assert np.isfinite(result['losses'][term]) and term in result['val']
         assert all(r[term] != '' for r in log_rows(run)) and log_rows(run, 'val')[0][term]
     with open(REPO / 'config' / 'train' / 'speed.yaml') as f:

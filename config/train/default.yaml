@@ -51,10 +51,8 @@ loss:
                             # move, whenever they do; 0 = the paper's objective
   head_speed: 0.0           # L1 of the head's angular-speed profile (rad/s): when it nods
                             # and turns, not which way; 0 = the paper's objective
-  head_spread: 0.0          # L1 of each window's head-pose spread (rms distance from the
-                            # data's mean pose per axis, rad): how far it turns, whichever way
-  pose_spread: 0.0          # L1 of each window's arm and hand distance from the data's mean
-                            # pose (m, as L1div): how far the hands go and hold, whichever way
+  head_spread: 0.0          # L1 of each window's head-pose spread (std per axis, rad): how
+                            # far it turns from its mean pose, whichever way
 
 optimizer:                  # Adam for generator and discriminator
   lr: 0.0005

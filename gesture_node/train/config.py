@@ -38,7 +38,7 @@ DEFAULTS = {
              'teacher_model': ''},
     'loss': {'units': 'physical', 'face': 0.37, 'body': 600.0, 'hands': 840.0,
              'adversarial': 5.0, 'speed': 0.0, 'motion': 0.0, 'head_speed': 0.0,
-             'head_spread': 0.0, 'pose_spread': 0.0},
+             'head_spread': 0.0},
     'optimizer': {'lr': 5e-4, 'betas': [0.5, 0.999], 'batch_size': 25},
     'iterations': 20000,
     'seed': 0,
@@ -101,7 +101,7 @@ def check_config(cfg, where='config'):
     for key in ('data.val', 'data.test', 'data.min_coverage'):
         _check_number(cfg, key, low=0, high=1 + (key == 'data.min_coverage'), where=where)
     for key in ('face', 'body', 'hands', 'adversarial', 'speed', 'motion', 'head_speed',
-                'head_spread', 'pose_spread'):
+                'head_spread'):
         _check_number(cfg, f'loss.{key}', low=0, where=where)
     _check_number(cfg, 'optimizer.lr', low=1e-12, where=where)
     betas = cfg['optimizer']['betas']

@@ -22,8 +22,7 @@ import threading
 
 
 LOG_COLUMNS = ('iteration', 'wall_time', 'split', 'total', 'face', 'body', 'hands',
-               'adversarial', 'discriminator', 'speed', 'motion', 'head_speed', 'head_spread',
-               'pose_spread')
+               'adversarial', 'discriminator', 'speed', 'motion', 'head_speed', 'head_spread')
 SHORT_NAMES = {'adversarial': 'adv', 'discriminator': 'D'}    # progress bar labels
 
 

@@ -57,15 +57,14 @@ LOCAL = LocalMeans()
 
 
 def reconstruction_losses(outputs, batch, scales, speed=False, motion=False, head=False,
-                          pose=False, means=LOCAL):
+                          means=LOCAL):
     """
     Masked L2 (face) and L1 (body, hands) errors, each the mean over valid entries.
 
     ``speed``: also the arm-speed term (:func:`speed_loss`), as ``losses['speed']``;
     ``motion``: the amount-of-motion term (:func:`motion_loss`), as ``losses['motion']``;
     ``head``: the head terms (:func:`head_speed_loss`, :func:`head_spread_loss`), as
-    ``losses['head_speed']`` and ``losses['head_spread']``; ``pose``: the arm and hand pose
-    spread (:func:`pose_spread_loss`), as ``losses['pose_spread']``;
+    ``losses['head_speed']`` and ``losses['head_spread']``;
     ``means``: how a masked mean is taken (over this batch, or the global batch of a
     distributed run).
     """
@@ -82,8 +81,6 @@ def reconstruction_losses(outputs, batch, scales, speed=False, motion=False, hea
     if head:
         losses['head_speed'] = head_speed_loss(outputs[1], batch, scales, means)
         losses['head_spread'] = head_spread_loss(outputs[1], batch, scales, means)
-    if pose:
-        losses['pose_spread'] = pose_spread_loss(outputs[1], outputs[2], batch, scales, means)
     return losses
 
 
@@ -178,43 +175,20 @@ def head_spread_loss(body, batch, scales, means=LOCAL):
     """
     L1 between the predicted and the target spread of the head's pose (``loss.head_spread``).
 
-    Per window and axis, the root mean square (radians) of the head rotation's distance from
-    the data's mean pose (the normalised outputs' zero) over the valid frames: how far the head
-    turns away, by nods and turns within the window and by the pose it holds, whichever way.
-    Position L1 pays least for a head that keeps to the mean where the direction is the
-    teacher's free choice; this term pays for the size.
+    Per window and axis, the standard deviation (radians) of the head rotation over the valid
+    frames: how far the head turns away from its mean pose in the window, whichever way.
     """
     valid = _head_valid(batch).unsqueeze(1)
     count = valid.sum(dim=2).clamp_min(1.0)
 
     def spread(rotation):
-        return ((rotation * valid).pow(2).sum(dim=2) / count + 1e-10).sqrt()
+        mean = (rotation * valid).sum(dim=2, keepdim=True) / count.unsqueeze(2)
+        return ((((rotation - mean) * valid).pow(2).sum(dim=2) / count) + 1e-10).sqrt()
 
     error = (spread(_head_rotation(body, scales))
              - spread(_head_rotation(batch['body'], scales))).abs().mean(dim=1)
-    has_head = (valid.sum(dim=2)[:, 0] > 0).to(error.dtype)
+    has_head = (valid.sum(dim=2)[:, 0] > 1).to(error.dtype)
     return (error * has_head).sum() / means.denominator(has_head.sum()).clamp_min(1e-8)
-
-
-def pose_spread_loss(body, hands, batch, scales, means=LOCAL):
-    """
-    L1 between the predicted and the target spread of the arm and hand pose (``loss.pose_spread``).
-
-    Per window, the mean distance (metres, L1 over coordinates, as metrics.l1_diversity) of the
-    six arm joints and the 42 hand keypoints from the data's mean pose, over the valid entries:
-    how far from the mean the hands go and hold, whichever way. Position L1 pays least for a
-    pose near the mean where the teacher's choice of a hold is free.
-    """
-    parts = ((body[:, ARM_CHANNELS] * scales['body'][:, ARM_CHANNELS],
-              batch['body'][:, ARM_CHANNELS] * scales['body'][:, ARM_CHANNELS],
-              batch['body_mask'][:, ARM_CHANNELS]),
-             (hands * scales['hands'], batch['hands'] * scales['hands'], batch['hands_mask']))
-    predicted = sum((p.abs() * m).sum(dim=(1, 2)) for p, _, m in parts)
-    target = sum((t.abs() * m).sum(dim=(1, 2)) for _, t, m in parts)
-    count = sum(m.sum(dim=(1, 2)) for _, _, m in parts)
-    has = (count > 0).to(predicted.dtype)
-    error = (predicted - target).abs() / count.clamp_min(1.0)
-    return (error * has).sum() / means.denominator(has.sum()).clamp_min(1e-8)
 
 
 def uses_head_terms(weights):
@@ -247,7 +221,7 @@ def train_step(generator, discriminator, opt_g, opt_d, batch, scales, weights, m
     face, body, hands = generator(batch['mfcc'])
     rec = reconstruction_losses((face, body, hands), batch, scales, speed=weights['speed'] > 0,
                                 motion=weights['motion'] > 0, head=uses_head_terms(weights),
-                                pose=weights.get('pose_spread', 0) > 0, means=means)
+                                means=means)
     loss_g = weighted_total(rec, weights)
     losses = {k: v.item() for k, v in rec.items()}
     if discriminator is not None:
@@ -280,8 +254,7 @@ def validate(generator, data, stats, scales, weights, device, batch_size, dtype=
             losses = reconstruction_losses(generator(b['mfcc']), b, scales,
                                            speed=weights['speed'] > 0,
                                            motion=weights['motion'] > 0,
-                                           head=uses_head_terms(weights),
-                                           pose=weights.get('pose_spread', 0) > 0)
+                                           head=uses_head_terms(weights))
             n = batch['mfcc'].shape[0]
             for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + float(value) * n
