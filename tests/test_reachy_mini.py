@@ -375,8 +375,9 @@ def test_sim_head_and_antennas_move_with_speech_and_rest_in_the_pause(sim_sessio
     # fast the simulated motors are depends on the machine's load)
     assert lag('left_antenna', antennas[moving, 0]) < 0.4
     assert lag('pitch', head[moving, 1]) < 0.4
-    # After the speech the node releases the robot at rest.
-    after = window(speech[1][1] + 2.0, speech[2][0])
+    # After the two sentences the robot is at rest, until the model (its receptive field is
+    # 4.4 s) hears the long speech coming and prepares for it, as a speaker does.
+    after = window(speech[1][1] + 2.0, speech[2][0] - 5.0)
     assert after.sum() > 10 and np.abs(head[after]).max() < 1.0 * DEG
 
 
