@@ -306,3 +306,38 @@ def test_ctrl_c_ends_the_launch_cleanly(domain, tmp_path, name, times):
         out = check_clean_stop(launch, status)
         assert out.count('user interrupted with ctrl-c (SIGINT)') == sent, out[-4000:]
         setup.after()
+
+
+class _ShutDownWhileTaking:
+    """An executor whose third spin is cut by a stop: the context goes, then rclpy raises."""
+
+    shut_down = True
+
+    def __init__(self, context):
+        from rclpy.executors import SingleThreadedExecutor
+        self.inner, self.context, self.spins = SingleThreadedExecutor(context=context), \
+            context, 0
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def spin_once(self, timeout_sec=None):
+        self.spins += 1
+        if self.spins < 3:
+            return self.inner.spin_once(timeout_sec=0.01)
+        if self.shut_down:
+            import rclpy
+            rclpy.try_shutdown(context=self.context)
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+def test_a_stop_that_cuts_a_message_take_short_is_an_interrupt(monkeypatch):
+    """A raise from take_message once the signal shut the context down is a clean stop."""
+    from gesture_node.ros import graph
+    monkeypatch.setattr(graph, 'SingleThreadedExecutor',
+                        lambda context: _ShutDownWhileTaking(context))
+    assert graph.run_graph([], {}).reason == 'interrupted'
+    # the same error while the context is still up is a real failure, and is raised
+    monkeypatch.setattr(_ShutDownWhileTaking, 'shut_down', False)
+    with pytest.raises(RuntimeError, match='convert call argument'):
+        graph.run_graph([], {})

@@ -151,6 +151,12 @@ def run_graph(names, parameters, duration=None, record=None, context=None, stop=
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
         reason = 'interrupted'
+    except Exception:
+        if context.ok():
+            raise
+        # The signal shut the context down while the executor was taking a message (rclpy
+        # then raises from inside take_message): that is the stop itself, as in run_node.
+        reason = 'interrupted'
     finally:
         seconds = time.monotonic() - started
         if executor is not None:
