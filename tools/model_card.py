@@ -239,18 +239,16 @@ def default_targets(card, live_card=None):
     def row(name, target, value, met):
         return [name, target, f'**{value}**', '–' if met is None else 'met' if met else 'not met']
     rows = []
-    for key, name in (('val_ami', 'AMI validation'), ('test_ami', 'AMI test meetings')):
+    for key, name, ratio, share_target in (
+            ('val_ami', 'AMI validation', 1.15, 0.70),
+            ('test_ami', 'AMI test meetings', 1.15, 0.70),
+            ('val_read', 'read validation', 1.18, 0.85),
+            ('test_read', 'read test (unseen)', 1.18, 0.85)):
         r = speech[key]['default']
-        rows.append(row(f'self-shift ratio, {name}', '≥ 1.15', number(r['self_shift']),
-                        r['self_shift'] >= 1.15))
-        rows.append(row(f"share of the teacher's margin, {name}", '≥ 70 %',
-                        percent(r['teacher_share']), r['teacher_share'] >= 0.70))
-    for key, name in (('val_read', 'read validation'), ('test_read', 'read test (unseen)')):
-        r = speech[key]['default']
-        rows.append(row(f'self-shift ratio, {name}', '≥ 1.18', number(r['self_shift']),
-                        r['self_shift'] >= 1.18))
-        rows.append(row(f"share of the teacher's margin, {name}", '≥ 85 %',
-                        percent(r['teacher_share']), r['teacher_share'] >= 0.85))
+        rows.append(row(f'self-shift ratio, {name}', f'≥ {ratio:.2f}', number(r['self_shift']),
+                        r['self_shift'] >= ratio))
+        rows.append(row(f"share of the teacher's margin, {name}", f'≥ {100 * share_target:.0f} %',
+                        percent(r['teacher_share']), r['teacher_share'] >= share_target))
     rows.append(row('self-shift ratio, BEAT2 five takes', '≥ 1.10',
                     number(beat2['self_shift'], 4), beat2['self_shift'] >= 1.10))
     for key, label in (('arm_speed', 'arm speed (m/s)'), ('l1div', 'L1div (m)')):
