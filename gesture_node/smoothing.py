@@ -24,6 +24,12 @@ Gaussian smoothing of motion over time (σ = 1.5 frames in the paper), offline a
 * :class:`CausalSmoother`: the low-latency approximation, a normalised half-Gaussian over the
   current and past frames only. No added delay, but the output lags the input: its group delay is
   ``sum_k k w_k`` frames (0.91 frames = 61 ms for σ = 1.5; :attr:`CausalSmoother.group_delay`).
+* :class:`StrokeEmphasis`: the causal form of the cartoon animation filter (Wang et al.,
+  SIGGRAPH 2006): y = x + gain (x - b), b an exponential moving average of x with a time
+  constant of about a stroke. It scales the fast part of the motion (strokes, nods) by
+  1 + gain and leaves the slow part (holds, rest) where it is; a live model that cannot see an
+  emphasis coming moves less than its offline source, and its card's ``emphasis`` gives that
+  back. Causal and stateful, so offline (one push) and streamed output are the same.
 
 Arrays are (T, D), time first. Work is done in float64; float32 input gives float32 output.
 """
@@ -173,3 +179,39 @@ class CausalSmoother:
         """Nothing is held back; reset for a new stream and return no frames."""
         self._history = None
         return np.zeros((0, self.dim))
+
+
+class StrokeEmphasis:
+    """
+    y_t = x_t + gain (x_t - b_t), b_t = b_{t-1} + a (x_t - b_{t-1}), a = 1 - exp(-1 / tau).
+
+    ``tau`` is ``time_constant_s`` in frames; b starts at the first frame, so a still input
+    passes unchanged and the output of one push equals that of the same frames in any blocks.
+    """
+
+    def __init__(self, dim, gain, time_constant_s, fps=frames.FPS):
+        if not math.isfinite(gain) or gain < 0:
+            raise GestureError(f'emphasis gain must be a number >= 0, not {gain}')
+        if not math.isfinite(time_constant_s) or time_constant_s <= 0:
+            raise GestureError(f'emphasis time constant must be > 0 s, not {time_constant_s}')
+        self.dim = int(dim)
+        self.gain = float(gain)
+        self.alpha = 1.0 - math.exp(-1.0 / (time_constant_s * fps))
+        self._baseline = None                     # b_{t-1}
+
+    def push(self, x):
+        """Add (n, dim) frames; return their n emphasised frames."""
+        x = _as_frames(x, self.dim)
+        dtype = _out_dtype(x)
+        x = x.astype(np.float64)
+        if len(x) and self._baseline is None:
+            self._baseline = x[0].copy()
+        out = np.empty_like(x)
+        for t, row in enumerate(x):           # a loop, not scipy.signal (the runtime avoids it)
+            self._baseline += self.alpha * (row - self._baseline)
+            out[t] = row + self.gain * (row - self._baseline)
+        return out.astype(dtype)
+
+    def flush(self):
+        """Nothing is held back; reset for a new stream."""
+        self._baseline = None

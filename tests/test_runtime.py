@@ -354,6 +354,44 @@ def test_causal_smoother_passes_constants_and_lags_a_ramp_by_its_group_delay():
     np.testing.assert_allclose(y[10:], ramp[10:] - s.group_delay, atol=1e-12)
 
 
+def test_stroke_emphasis_is_causal_blockwise_and_keeps_still_and_slow_motion():
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.standard_normal((90, 4)), axis=0)
+    whole = smoothing.StrokeEmphasis(4, 0.5, 0.6).push(x)
+    blocks = smoothing.StrokeEmphasis(4, 0.5, 0.6)
+    np.testing.assert_array_equal(
+        np.concatenate([blocks.push(x[i:i + 7]) for i in range(0, 90, 7)]), whole)
+    changed = x.copy()
+    changed[50:] += 3.0
+    np.testing.assert_array_equal(smoothing.StrokeEmphasis(4, 0.5, 0.6).push(changed)[:50],
+                                  whole[:50])
+    np.testing.assert_allclose(smoothing.StrokeEmphasis(2, 0.8, 0.6).push(np.full((30, 2), 1.5)),
+                               1.5, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(smoothing.StrokeEmphasis(4, 0.0, 0.6).push(x), x)
+    step = np.concatenate([np.zeros(10), np.ones(200)])[:, None]
+    y = smoothing.StrokeEmphasis(1, 0.5, 0.6).push(step)[:, 0]
+    assert y[10] == pytest.approx(1.0 + 0.5 * (1.0 - (1 - np.exp(-1 / 9))), abs=1e-12)
+    assert abs(y[-1] - 1.0) < 1e-6                      # a hold ends where it was held
+
+
+def test_stroke_emphasis_scales_fast_motion_and_not_slow_motion():
+    t = np.arange(600) / 15.0
+
+    def amplitude(hz):
+        y = smoothing.StrokeEmphasis(1, 0.5, 0.6).push(np.sin(2 * np.pi * hz * t)[:, None])
+        return np.abs(y[300:, 0]).max()
+    assert amplitude(0.05) < 1.05                       # a slow drift is left as it is
+    assert 1.4 < amplitude(3.0) < 1.5                   # a stroke of 3 Hz: about 1 + gain
+
+
+@pytest.mark.parametrize('gain, seconds, words', [
+    (-0.1, 0.6, 'gain must be a number >= 0'), (float('nan'), 0.6, 'gain must be'),
+    (0.5, 0.0, 'time constant must be > 0 s'), (0.5, float('inf'), 'time constant')])
+def test_stroke_emphasis_refuses_bad_settings(gain, seconds, words):
+    with pytest.raises(GestureError, match=words):
+        smoothing.StrokeEmphasis(3, gain, seconds)
+
+
 def test_the_gesture_node_loads_no_prosody_detector_until_a_model_reads_it():
     """The runtime and gesture node import neither the detector nor scipy.signal (60 MB, 0.6 s)."""
     code = ('import sys\n'

@@ -120,7 +120,76 @@ def test_make_live_never_overwrites_its_source(offline_path):
         windowed.make_live(offline_path, offline_path)
 
 
+@pytest.fixture(scope='module')
+def speech_wav(tmp_path_factory):
+    from gesture_node.audio import io
+    wav = tmp_path_factory.mktemp('speech') / 'speech.wav'
+    io.write_wav(wav, noise_bursts(6.0, seed=8).astype(np.float32), features.SAMPLE_RATE)
+    return wav
+
+
+def _still_card(windowed_path, **extra):
+    """Return the windowed card without smoothing (generate() then runs as a stream) + extra."""
+    card, data = card_mod.load_model_files(windowed_path)
+    return {**card, 'smoothing': {'sigma': 0.0}, **extra}, data
+
+
+def test_match_speed_finds_the_emphasis_that_made_a_speed(windowed_path, speech_wav, tmp_path):
+    """A source that is the live model with a known emphasis: the match recovers that gain."""
+    from gesture_node.model import live_emphasis
+    card, data = _still_card(windowed_path, emphasis={'gain': 0.8, 'time_constant_s': 0.6})
+    source = load_with_card(card, data, tmp_path)
+    live = runtime.GestureModel(_still_card(windowed_path)[0], data, where='live')
+    speech = live_emphasis.load_speech([speech_wav])
+    lines = []
+    entry = live_emphasis.match_speed(source, live, speech, log=lines.append)
+    assert entry['gain'] == pytest.approx(0.8, abs=2e-3)
+    assert entry['time_constant_s'] == 0.6 and '1 file(s), 6.0 s' in entry['chosen_on']
+    speeds = entry['arm_speed']
+    assert speeds['live_without'] < speeds['source_exact']
+    assert speeds['live'] == pytest.approx(speeds['source_exact'], rel=2e-3)
+    assert len(lines) == 3 and 'emphasis gain 0.8' in lines[-1]
+
+
+def test_make_live_match_speed_records_the_emphasis_and_the_stream_uses_it(
+        offline_path, speech_wav, tmp_path, capsys):
+    out = tmp_path / 'matched.onnx'
+    assert cli.main(['make-live', str(offline_path), '-o', str(out), '--emphasis', '0.6']) == 0
+    assert 'stroke emphasis 0.6' in capsys.readouterr().out
+    model = runtime.GestureModel.load(out)
+    assert model.emphasis == (0.6, 0.6)
+    card, data = card_mod.load_model_files(out)
+    card['smoothing'] = {'sigma': 0.0}
+    model = load_with_card(card, data, tmp_path)
+    rows = model.features(noise_bursts(6.0, seed=9))
+    want = model.generate(rows)
+    gen = streamer.StreamingGenerator(model, smoothing_mode='none')
+    parts = [gen.push(rows[i:i + 4]) for i in range(0, len(rows), 4)] + [gen.flush()]
+    got = np.concatenate([p.body for p in parts])
+    np.testing.assert_allclose(got[:, :39].reshape(-1, 13, 3), want.body, rtol=0, atol=1e-5)
+    (tmp_path / 'plain').mkdir()
+    plain = load_with_card({k: v for k, v in card.items() if k != 'emphasis'}, data,
+                           tmp_path / 'plain')
+    assert not np.allclose(plain.generate(rows).body, want.body, atol=1e-3)
+    assert windowed.make_live(offline_path, tmp_path / 'm.onnx',
+                              match_speech=[str(speech_wav)], log=lambda line: None)['emphasis']
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--emphasis', '0.5', '--match-speed', 'x.wav'], 'not both'),
+    (['--emphasis', '7'], '--emphasis must be 0 to 5'),
+    (['--match-speed', '/no/such/speech'], 'no such file or folder'),
+])
+def test_make_live_refuses_a_bad_emphasis(offline_path, tmp_path, capsys, args, words):
+    assert cli.main(['make-live', str(offline_path), '-o', str(tmp_path / 'x.onnx')] + args) == 1
+    err = capsys.readouterr().err
+    assert words in err and err.count('\n') == 1
+    assert not (tmp_path / 'x.onnx').exists()
+
+
 @pytest.mark.parametrize('change, words', [
+    ({'emphasis': {'gain': 9, 'time_constant_s': 0.6}}, 'emphasis must be'),
+    ({'emphasis': {'gain': 0.5}}, 'emphasis must be'),
     ({'windowed': 'yes'}, 'windowed must be true or false'),
     ({'lookahead': 66}, 'a windowed model is a live one'),
     ({'deltas': 'centered'}, 'a windowed model is a live one'),

@@ -45,6 +45,10 @@ Fields (all required):
   (body, head rotation, hands; σ in frames, 0 = none), the one it was chosen with; offline,
   streaming and live runs all use it (centred offline and scheduled, causal live), and
   ``note`` may say how it was chosen,
+* ``emphasis`` (optional, default none): ``{"gain": g, "time_constant_s": s}``, the stroke
+  emphasis after the smoothing (:class:`gesture_node.smoothing.StrokeEmphasis`: the fast part of
+  the motion x (1 + g)), in every run of the model; ``gesture make-live --match-speed`` chooses
+  it so that a live model moves as fast as its offline source, and records on what,
 * ``onnx_sha256``: the hash of the ONNX file this card describes,
 * ``training`` (free-form: data and how it was made, iterations, wall time) and ``metrics``.
 
@@ -151,6 +155,14 @@ def conditioning_dim(card):
 def card_smoothing_sigma(card):
     """Return the σ (frames) of the Gaussian a card's motion is smoothed with (default 1.5)."""
     return float(card.get('smoothing', {}).get('sigma', smoothing_mod.DEFAULT_SIGMA))
+
+
+def card_emphasis(card):
+    """Return (gain, time constant in s) of a card's stroke emphasis, or None where it has none."""
+    entry = card.get('emphasis')
+    if not entry:
+        return None
+    return float(entry['gain']), float(entry['time_constant_s'])
 
 
 def is_live(card):
@@ -330,6 +342,7 @@ def check_card(card, where):
                            f'below receptive_field ({card["receptive_field"]}) and backward '
                            f'deltas, not lookahead {lookahead} and {deltas} deltas')
     _check_smoothing(card.get('smoothing', {}), where)
+    _check_emphasis(card.get('emphasis'), where)
     for key in ('model_config', 'training', 'metrics'):
         if not isinstance(card[key], dict):
             raise GestureError(f'{where}: {key} must be a JSON object')
@@ -362,6 +375,17 @@ def _check_smoothing(entry, where):
             or not 0.0 <= sigma <= 10.0):
         raise GestureError(f'{where}: smoothing must be {{"sigma": a number of frames in '
                            f'[0, 10]}}, not {entry!r}')
+
+
+def _check_emphasis(entry, where):
+    """Raise GestureError unless a card's ``emphasis`` is absent or {'gain', 'time_constant_s'}."""
+    if entry is None:
+        return
+    values = [entry.get(k) for k in ('gain', 'time_constant_s')] if isinstance(entry, dict) else []
+    numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    if len(numbers) != 2 or not 0.0 <= numbers[0] <= 5.0 or not 0.0 < numbers[1] <= 10.0:
+        raise GestureError(f'{where}: emphasis must be {{"gain": 0..5, "time_constant_s": '
+                           f'0..10 s}}, not {entry!r}')
 
 
 def load_model_files(onnx_path):

@@ -204,6 +204,7 @@ class GestureModel:
         self.live = card_mod.is_live(card)
         self.windowed = card_mod.is_windowed(card)
         self.smoothing_sigma = card_mod.card_smoothing_sigma(card)
+        self.emphasis = card_mod.card_emphasis(card)
         full = features.FeatureNormalizer.from_dict(card['input_normalization'])
         n_cond = card_mod.conditioning_dim(card)
         self.input_dim = len(full.mean) - n_cond       # the rows it is fed: audio features
@@ -422,18 +423,35 @@ class GestureModel:
             len(column), len(self.output_normalizers[name]))
             for name, column in zip(OUTPUT_NAMES, columns)])
 
+    def stroke_emphasis(self):
+        """
+        Return a fresh smoothing.StrokeEmphasis of the card's ``emphasis``, or None.
+
+        It filters the body + hands columns (body and head rotation, then hands); a card
+        without ``emphasis`` has none.
+        """
+        if self.emphasis is None:
+            return None
+        gain, seconds = self.emphasis
+        return smoothing.StrokeEmphasis(frames.BODY_DIM + frames.HANDS_DIM, gain, seconds)
+
     def generate(self, mfcc, chunk_frames=None, sigma=None, on_skeleton=True):
         """
         Raw (T, 28) features (32 with prosody: :meth:`features`) -> a GestureSequence of T frames.
 
         Body, head rotation and hands get the Gaussian of ``sigma`` frames (None: the card's,
-        :attr:`smoothing_sigma`); then (``on_skeleton``) every bone is set to the canonical
-        skeleton's length (skeleton.constrain_to_skeleton).
+        :attr:`smoothing_sigma`), then the card's stroke emphasis (:meth:`stroke_emphasis`);
+        then (``on_skeleton``) every bone is set to the canonical skeleton's length
+        (skeleton.constrain_to_skeleton).
         """
         sigma = self.smoothing_sigma if sigma is None else sigma
         face, body, hands = self.run_features(mfcc, chunk_frames)
-        seq = frames.GestureSequence.from_decoder_vectors(
-            face, smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma))
+        body, hands = smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma)
+        emphasis = self.stroke_emphasis()
+        if emphasis is not None and len(body):
+            motion = emphasis.push(np.concatenate([body, hands], axis=1))
+            body, hands = motion[:, :body.shape[1]], motion[:, body.shape[1]:]
+        seq = frames.GestureSequence.from_decoder_vectors(face, body, hands)
         if on_skeleton:
             seq.body, seq.hands = skeleton.constrain_to_skeleton(seq.body, seq.hands)
         return seq

@@ -38,6 +38,9 @@ hands; never the face):
   (see :class:`gesture_node.smoothing.CausalSmoother`);
 * ``'none'``: raw network frames.
 
+Then the card's stroke emphasis where it has one (``emphasis``; causal, so the frames equal the
+offline run's: :meth:`GestureModel.stroke_emphasis`), before the bones are set to the skeleton.
+
 Latency of a frame = lookahead + smoothing delay + the MFCC window and delta look-ahead
 (:attr:`StreamingMFCC.latency_samples`) + compute + transport; :meth:`StreamingGenerator.latency`
 reports the algorithmic part, and the streamer times every hop.
@@ -129,6 +132,7 @@ class StreamingGenerator:
         else:
             self._smoother = None
             self.smoothing_delay = 0
+        self._emphasis = model.stroke_emphasis()     # the card's, after the smoothing
         self._faces = deque()        # raw face rows waiting for their smoothed motion
         self.hop_seconds = []        # wall time of every network run
 
@@ -173,7 +177,7 @@ class StreamingGenerator:
             raw = self._compute(self._next, emit_end, final)
         else:
             raw = None
-        out = self._smooth(raw, final)
+        out = self._emphasize(self._smooth(raw, final))
         self._trim()
         if self.on_skeleton and len(out):
             out = _on_skeleton(out)
@@ -219,6 +223,14 @@ class StreamingGenerator:
                              motion[:, frames.BODY_DIM:].astype(np.float32))
         self._emitted += n
         return out
+
+    def _emphasize(self, out):
+        """Apply the model card's stroke emphasis (none: the frames as they are)."""
+        if self._emphasis is None or not len(out):
+            return out
+        motion = self._emphasis.push(np.concatenate([out.body, out.hands], axis=1))
+        return StreamedFrames(out.start, out.face, motion[:, :frames.BODY_DIM],
+                              motion[:, frames.BODY_DIM:])
 
     def _trim(self):
         """Drop features no future window needs (keeps the buffer bounded)."""

@@ -143,7 +143,9 @@ class GestureNode(Node):
         self.get_logger().info(
             f'model {self.model.name} ({self.model.path}), {s.mode} mode: lookahead '
             f'{s.lookahead_frames} frames, {s.smoothing_mode} smoothing '
-            f'(sigma {self.model.smoothing_sigma:g} frames), '
+            f'(sigma {self.model.smoothing_sigma:g} frames'
+            + (f', stroke emphasis {self.model.emphasis[0]:g}' if self.model.emphasis else '')
+            + '), '
             f'{"exact" if s.exact else "approximate"}, algorithmic latency '
             f'{s.algorithmic_latency_s * 1e3:.0f} ms'
             + (f', style {self.model.style}' if self.model.styles else '')
