@@ -144,7 +144,8 @@ def test_match_speed_finds_the_emphasis_that_made_a_speed(windowed_path, speech_
     lines = []
     entry = live_emphasis.match_speed(source, live, speech, log=lines.append)
     assert entry['gain'] == pytest.approx(0.8, abs=2e-3)
-    assert entry['time_constant_s'] == 0.6 and '1 file(s), 6.0 s' in entry['chosen_on']
+    assert entry['time_constant_s'] == 0.6 and entry['chosen_on'] == '1 file(s), 6.0 s'
+    assert entry['speech'] == [str(speech_wav.parent)]
     speeds = entry['arm_speed']
     assert speeds['live_without'] < speeds['source_exact']
     assert speeds['live'] == pytest.approx(speeds['source_exact'], rel=2e-3)
@@ -267,3 +268,15 @@ def test_lookahead_curve_of_a_windowed_model(windowed_path, tmp_path):
     for ms in (133.3, 200.0, 333.3):
         assert rows[ms]['exact'] and rows[ms]['wrist_cm'] < 1e-4
     assert rows[133.3]['algorithmic_ms'] == pytest.approx(133.33 + 64.0, abs=0.1)
+
+
+def test_lookahead_curve_of_an_emphasised_model_compares_like_with_like(offline_path, tmp_path):
+    """The wrist error compares the stream with the exact frames after the same emphasis."""
+    from gesture_node.audio import io
+    from gesture_node.bench import lookahead_curve
+    wav = tmp_path / 'speech.wav'
+    io.write_wav(wav, noise_bursts(4.0, seed=7).astype(np.float32), features.SAMPLE_RATE)
+    out = tmp_path / 'emphasised.onnx'
+    windowed.make_live(offline_path, out, emphasis=0.8)
+    rows = {r['lookahead_ms']: r for r in lookahead_curve.run_curve([out], [wav])['rows']}
+    assert rows[133.3]['exact'] and rows[133.3]['wrist_cm'] < 1e-4

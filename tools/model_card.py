@@ -379,10 +379,12 @@ def live_recipe(card):
     """Tabulate how live.onnx was made from default.onnx."""
     source = card['training']['windowed_from']
     prosody = card['features']['prosody']
+    emphasis = card.get('emphasis')
+    matched = ' '.join(f'--match-speed {f}' for f in (emphasis or {}).get('speech', ()))
     rows = [
         ['made from', f'{source["model"]}.onnx (sha256 `{source["onnx_sha256"][:16]}…`), the '
                       'same weights, no training: `gesture make-live models/default.onnx '
-                      '-o models/live.onnx`'],
+                      f'-o models/live.onnx{" " + matched if matched else ""}`'],
         ['lookahead', f'{card["lookahead"]} frames ({card["lookahead"] * FRAME_MS:.0f} ms); '
                       f'windowed: {str(card.get("windowed", False)).lower()}'],
         ['input', f'{card["features"]["feature_dim"]} columns: MFCC with '
@@ -392,6 +394,15 @@ def live_recipe(card):
                   ' ms after it)'],
         ['ONNX sha256', f'`{card["onnx_sha256"]}`'],
     ]
+    if emphasis:
+        how = emphasis.get('note', '')
+        if 'arm_speed' in emphasis:
+            speeds = emphasis['arm_speed']
+            how = (f'chosen on {emphasis["chosen_on"]} of {", ".join(emphasis["speech"])}: arm '
+                   f'speed {speeds["live_without"]:.3f} m/s without it, {speeds["live"]:.3f} '
+                   f'with it, the default exact {speeds["source_exact"]:.3f}')
+        rows.insert(2, ['stroke emphasis', f'gain {emphasis["gain"]:g}, time constant '
+                        f'{emphasis["time_constant_s"]:g} s; {how}'])
     return table(['', 'live.onnx'], rows)
 
 

@@ -97,10 +97,19 @@ def _speech_keys(sequences, clips):
                               'jaw_r_loudness', 'arm_speed', 'l1div')}
 
 
+def _unsmoothed_body(model, rows):
+    """Return the model's exact body rows before smoothing (after its stroke emphasis, if any)."""
+    _, body, hands = model.run_features(rows)
+    emphasis = model.stroke_emphasis()
+    if emphasis is None or not len(body):
+        return body
+    return emphasis.push(np.concatenate([body, hands], axis=1))[:, :body.shape[1]]
+
+
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):
     """Return the rows of one model: one per lookahead, then ``exact``."""
     inputs = [model.features(c.audio) for c in clips]
-    exact_raw = [model.run_features(x)[1] for x in inputs]
+    exact_raw = [_unsmoothed_body(model, x) for x in inputs]
     rows = []
     for frames_ahead in lookaheads:
         row = {'model': model.name, 'lookahead_ms': round(streamer.frames_to_ms(frames_ahead), 1),

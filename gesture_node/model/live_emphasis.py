@@ -106,8 +106,8 @@ def match_speed(source, live, speech, seconds=TIME_CONSTANT_S, log=print):
         f'{reached:.3f} m/s live')
     return {
         'gain': gain, 'time_constant_s': float(seconds),
-        'chosen_on': f'{len(speech)} file(s), {seconds_of_speech:.1f} s: '
-                     + ', '.join(sorted({_folder(p) for p, _ in speech})),
+        'chosen_on': f'{len(speech)} file(s), {seconds_of_speech:.1f} s',
+        'speech': sorted({_folder(p) for p, _ in speech}),
         'arm_speed': {'source_exact': round(target, 4), 'live_without': round(without, 4),
                       'live': round(reached, 4)},
         'note': 'chosen so that the live model, streamed at its lookahead with causal '
