@@ -136,7 +136,7 @@ def _still_card(windowed_path, **extra):
 
 def test_match_speed_finds_the_emphasis_that_made_a_speed(windowed_path, speech_wav, tmp_path):
     """A source that is the live model with a known emphasis: the match recovers that gain."""
-    from gesture_node.model import live_emphasis
+    from gesture_node.evaluate import live_emphasis
     card, data = _still_card(windowed_path, emphasis={'gain': 0.8, 'time_constant_s': 0.6})
     source = load_with_card(card, data, tmp_path)
     live = runtime.GestureModel(_still_card(windowed_path)[0], data, where='live')
@@ -172,12 +172,16 @@ def test_make_live_match_speed_records_the_emphasis_and_the_stream_uses_it(
     plain = load_with_card({k: v for k, v in card.items() if k != 'emphasis'}, data,
                            tmp_path / 'plain')
     assert not np.allclose(plain.generate(rows).body, want.body, atol=1e-3)
-    assert windowed.make_live(offline_path, tmp_path / 'm.onnx',
-                              match_speech=[str(speech_wav)], log=lambda line: None)['emphasis']
+    assert cli.main(['make-live', str(offline_path), '-o', str(tmp_path / 'm.onnx'),
+                     '--match-speed', str(speech_wav)]) == 0
+    printed = capsys.readouterr().out
+    assert 'make-live: matching the arm speed' in printed and 'emphasis gain' in printed
+    assert 'emphasis' in card_mod.load_model_files(tmp_path / 'm.onnx')[0]
 
 
 @pytest.mark.parametrize('args, words', [
     (['--emphasis', '0.5', '--match-speed', 'x.wav'], 'not both'),
+    (['--match-speed', 'x.wav', '-o', 'same.txt'], 'must end in .onnx'),
     (['--emphasis', '7'], '--emphasis must be 0 to 5'),
     (['--match-speed', '/no/such/speech'], 'no such file or folder'),
 ])

@@ -399,8 +399,8 @@ def live_recipe(card):
         if 'arm_speed' in emphasis:
             speeds = emphasis['arm_speed']
             how = (f'chosen on {emphasis["chosen_on"]} of {", ".join(emphasis["speech"])}: arm '
-                   f'speed {speeds["live_without"]:.3f} m/s without it, {speeds["live"]:.3f} '
-                   f'with it, the default exact {speeds["source_exact"]:.3f}')
+                   f'speed {speeds["live_without"]:.4f} m/s without it, {speeds["live"]:.4f} '
+                   f'with it, the default exact {speeds["source_exact"]:.4f}')
         rows.insert(2, ['stroke emphasis', f'gain {emphasis["gain"]:g}, time constant '
                         f'{emphasis["time_constant_s"]:g} s; {how}'])
     return table(['', 'live.onnx'], rows)

@@ -76,6 +76,7 @@ REQUIRED_FIELDS = (
     'pooling_factor', 'onnx_sha256', 'training', 'metrics',
 )
 TARGET_STD_FLOOR = 1e-4
+MAX_EMPHASIS_GAIN = 5.0         # a card's stroke emphasis (smoothing.StrokeEmphasis) at most
 ENERGY_RANGE = (0.0, 2.0)       # the teacher's (gesture_node.data.synth.motion.ENERGY_RANGE)
 DEFAULT_ENERGY = 1.0
 PREFERRED_DEFAULT_STYLE = 'right_handed'     # the style of the evaluation's teacher row
@@ -383,9 +384,10 @@ def _check_emphasis(entry, where):
         return
     values = [entry.get(k) for k in ('gain', 'time_constant_s')] if isinstance(entry, dict) else []
     numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
-    if len(numbers) != 2 or not 0.0 <= numbers[0] <= 5.0 or not 0.0 < numbers[1] <= 10.0:
-        raise GestureError(f'{where}: emphasis must be {{"gain": 0..5, "time_constant_s": '
-                           f'0..10 s}}, not {entry!r}')
+    if (len(numbers) != 2 or not 0.0 <= numbers[0] <= MAX_EMPHASIS_GAIN
+            or not 0.0 < numbers[1] <= 10.0):
+        raise GestureError(f'{where}: emphasis must be {{"gain": 0..{MAX_EMPHASIS_GAIN:g}, '
+                           f'"time_constant_s": 0..10 s}}, not {entry!r}')
 
 
 def load_model_files(onnx_path):

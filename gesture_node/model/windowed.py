@@ -30,9 +30,9 @@ changes is the card, and with it how the model runs (card ``windowed``):
 A frame is due lookahead + 64 ms after its audio (197 ms at the bundled 2 frames). Each frame
 is one network run on a window of R + lookahead + 1 to R + lookahead + P frames.
 
-``--match-speed SPEECH`` also chooses the card's stroke emphasis on that speech, so that the live
-model moves as fast as its source (:mod:`gesture_node.model.live_emphasis`); ``--emphasis``
-gives the gain instead.
+The card may carry a stroke emphasis (``emphasis``): ``--emphasis G`` gives its gain,
+``--match-speed SPEECH`` chooses it on that speech so that the live model moves as fast as its
+source (:mod:`gesture_node.evaluate.live_emphasis`, which runs ``gesture make-live``).
 """
 
 import datetime
@@ -43,10 +43,10 @@ from gesture_node import frames
 from gesture_node.audio import features
 from gesture_node.errors import GestureError
 from gesture_node.model import card as card_mod
-from gesture_node.model import live_emphasis
 from gesture_node.model import runtime
 
 DEFAULT_LOOKAHEAD_MS = 2000.0 / 15     # 2 frames: 133 ms
+EMPHASIS_TIME_CONSTANT_S = 0.6         # about one stroke (preparation, stroke, retraction)
 
 
 def windowed_card(card, lookahead, name):
@@ -88,44 +88,46 @@ def windowed_model(model, lookahead):
                                 data, where=f'{model.path} (windowed, lookahead {lookahead})')
 
 
-def make_live(source, output, lookahead_ms=DEFAULT_LOOKAHEAD_MS, name=None, emphasis=None,
-              match_speech=(), log=print):
+def make_live(source, output, lookahead_ms=DEFAULT_LOOKAHEAD_MS, name=None, emphasis=None):
     """
     Write ``output`` (NAME.onnx + NAME.json), the windowed live model of ``source``.
 
-    ``emphasis``: a stroke-emphasis gain to put in the card; ``match_speech``: audio files or
-    folders on which to choose the gain instead (:mod:`gesture_node.model.live_emphasis`).
+    ``emphasis``: None, a stroke-emphasis gain, or a whole card ``emphasis`` entry (as
+    :func:`gesture_node.evaluate.live_emphasis.match_speed` returns it).
     """
-    output = os.fspath(output)
-    if not output.endswith('.onnx'):
-        raise GestureError(f'make-live: the output must end in .onnx, not {output!r}')
-    if os.path.abspath(output) == os.path.abspath(os.fspath(source)):
-        raise GestureError('make-live: the output would overwrite its source')
-    if emphasis is not None and match_speech:
-        raise GestureError('make-live: give --emphasis or --match-speed, not both')
-    if emphasis is not None and not 0.0 <= emphasis <= live_emphasis.MAX_GAIN:
-        raise GestureError(f'make-live: --emphasis must be 0 to {live_emphasis.MAX_GAIN:g}, '
-                           f'not {emphasis:g}')
-    speech = live_emphasis.load_speech(match_speech) if match_speech else []
-    card, data = card_mod.load_model_files(source)
-    lookahead = frames.frames_from_ms(lookahead_ms)
-    name = name or os.path.splitext(os.path.basename(output))[0]
-    new = windowed_card(card, lookahead, name)
-    if speech:
-        live = runtime.GestureModel(new, data, where=f'{output} (without emphasis)')
-        new['emphasis'] = live_emphasis.match_speed(runtime.GestureModel.load(source), live,
-                                                    speech, log=log)
+    output = check_output(source, output)
+    card, _ = card_mod.load_model_files(source)
+    new = live_card(card, lookahead_ms, name or os.path.splitext(os.path.basename(output))[0])
+    if isinstance(emphasis, dict):
+        new['emphasis'] = dict(emphasis)
     elif emphasis:
-        new['emphasis'] = {'gain': float(emphasis),
-                           'time_constant_s': live_emphasis.TIME_CONSTANT_S,
+        if not 0.0 <= emphasis <= card_mod.MAX_EMPHASIS_GAIN:
+            raise GestureError(f'make-live: --emphasis must be 0 to '
+                               f'{card_mod.MAX_EMPHASIS_GAIN:g}, not {emphasis:g}')
+        new['emphasis'] = {'gain': float(emphasis), 'time_constant_s': EMPHASIS_TIME_CONSTANT_S,
                            'note': 'given with make-live --emphasis'}
-    card_mod.check_card(new, f'{name}.json')
+    card_mod.check_card(new, f'{new["name"]}.json')
     os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
     tmp = f'{output}.tmp'
     shutil.copyfile(source, tmp)
     os.replace(tmp, output)
     card_mod.write_card(card_mod.card_path(output), new)
     return new
+
+
+def check_output(source, output):
+    """Return ``output`` as a path, or raise GestureError if make-live cannot write there."""
+    output = os.fspath(output)
+    if not output.endswith('.onnx'):
+        raise GestureError(f'make-live: the output must end in .onnx, not {output!r}')
+    if os.path.abspath(output) == os.path.abspath(os.fspath(source)):
+        raise GestureError('make-live: the output would overwrite its source')
+    return output
+
+
+def live_card(card, lookahead_ms, name):
+    """Return the windowed card of ``card`` at ``lookahead_ms`` (rounded up to whole frames)."""
+    return windowed_card(card, frames.frames_from_ms(lookahead_ms), name)
 
 
 def add_arguments(parser):
@@ -137,24 +139,17 @@ def add_arguments(parser):
                              '(default 133 ms: 2 frames; a frame is due this + 64 ms after '
                              'its audio)')
     parser.add_argument('--name', help="the card's name (default: the output's file name)")
-    parser.add_argument('--match-speed', action='append', default=[], metavar='SPEECH',
-                        help='audio file or folder (repeatable): choose the stroke emphasis '
-                             "at which the live model streams at the source's arm speed on "
-                             'it (validation speech, not a test set)')
     parser.add_argument('--emphasis', type=float,
                         help='stroke-emphasis gain to record instead (0 = none, the default): '
                              'the motion faster than 0.6 s is scaled by 1 + gain')
 
 
-def main(args):
-    """Run ``gesture make-live``."""
-    card = make_live(args.model, args.output, args.lookahead_ms, args.name, args.emphasis,
-                     args.match_speed)
+def describe(card, source, output):
+    """Return the line gesture make-live prints for the live model it wrote."""
     ms = card['lookahead'] * 1000.0 / frames.FPS
     front_end_ms = card_mod.card_front_end(card).latency_samples * 1000.0 / features.SAMPLE_RATE
     emphasis = card.get('emphasis')
-    print(f'{args.output}: windowed live model of {args.model}, lookahead {card["lookahead"]} '
-          f'frames ({ms:.0f} ms; due {ms + front_end_ms:.0f} ms after its audio), '
-          + (f'stroke emphasis {emphasis["gain"]:g}, ' if emphasis else '')
-          + f'card {card_mod.card_path(args.output)}')
-    return 0
+    return (f'{output}: windowed live model of {source}, lookahead {card["lookahead"]} '
+            f'frames ({ms:.0f} ms; due {ms + front_end_ms:.0f} ms after its audio), '
+            + (f'stroke emphasis {emphasis["gain"]:g}, ' if emphasis else '')
+            + f'card {card_mod.card_path(output)}')

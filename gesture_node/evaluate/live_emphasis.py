@@ -13,7 +13,10 @@
 # limitations under the License.
 
 """
-``gesture make-live --match-speed``: the stroke emphasis that gives a live model its speed.
+``gesture make-live``, and with ``--match-speed`` the stroke emphasis that gives it its speed.
+
+The live card and files are :mod:`gesture_node.model.windowed`'s; this module runs the command
+because choosing the emphasis measures the motion (:mod:`gesture_node.evaluate.metrics`).
 
 A live model hears 133 ms of the future where its offline source hears 4.4 s. It cannot see an
 emphasis coming, so its strokes start late and stay small: the bundled one moved 27 % slower
@@ -37,9 +40,10 @@ from gesture_node.audio import io
 from gesture_node.errors import GestureError
 from gesture_node.evaluate import metrics
 from gesture_node.evaluate import speech_eval
+from gesture_node.model import card as card_mod
+from gesture_node.model import runtime
+from gesture_node.model import windowed
 
-TIME_CONSTANT_S = 0.6     # about one stroke (preparation + stroke + retraction at 15 fps)
-MAX_GAIN = 5.0            # the card's limit (model.card._check_emphasis)
 BISECTIONS = 20
 
 
@@ -70,7 +74,8 @@ def load_speech(paths):
             for p in speech_eval.speech_files(paths)]
 
 
-def match_speed(source, live, speech, seconds=TIME_CONSTANT_S, log=print):
+def match_speed(source, live, speech, seconds=windowed.EMPHASIS_TIME_CONSTANT_S,
+                log=print):
     """
     Return the ``emphasis`` card entry at which ``live`` streams at ``source``'s arm speed.
 
@@ -90,11 +95,11 @@ def match_speed(source, live, speech, seconds=TIME_CONSTANT_S, log=print):
 
     without = speed(0.0)
     log(f'make-live: arm speed {target:.3f} m/s exact, {without:.3f} m/s live without emphasis')
-    low, high = 0.0, MAX_GAIN
+    low, high = 0.0, card_mod.MAX_EMPHASIS_GAIN
     if without >= target:
         gain = 0.0
     elif speed(high) < target:
-        raise GestureError(f'make-live --match-speed: even an emphasis of {MAX_GAIN:g} leaves '
+        raise GestureError(f'make-live --match-speed: even an emphasis of {high:g} leaves '
                            f'the live model slower than {target:.3f} m/s')
     else:
         for _ in range(BISECTIONS):
@@ -118,3 +123,29 @@ def match_speed(source, live, speech, seconds=TIME_CONSTANT_S, log=print):
 
 def _folder(path):
     return os.path.dirname(os.fspath(path)) or '.'
+
+
+def add_arguments(parser):
+    """Options of ``gesture make-live``: windowed.add_arguments and ``--match-speed``."""
+    windowed.add_arguments(parser)
+    parser.add_argument('--match-speed', action='append', default=[], metavar='SPEECH',
+                        help='audio file or folder (repeatable): choose the stroke emphasis '
+                             "at which the live model streams at the source's arm speed on "
+                             'it (validation speech, not a test set)')
+
+
+def main(args):
+    """Run ``gesture make-live``."""
+    emphasis = args.emphasis
+    if args.match_speed:
+        if emphasis is not None:
+            raise GestureError('make-live: give --emphasis or --match-speed, not both')
+        windowed.check_output(args.model, args.output)
+        speech = load_speech(args.match_speed)
+        card, data = card_mod.load_model_files(args.model)
+        live = runtime.GestureModel(windowed.live_card(card, args.lookahead_ms, 'live'), data,
+                                    where=f'{args.output} (without emphasis)')
+        emphasis = match_speed(runtime.GestureModel.load(args.model), live, speech)
+    card = windowed.make_live(args.model, args.output, args.lookahead_ms, args.name, emphasis)
+    print(windowed.describe(card, args.model, args.output))
+    return 0
