@@ -82,7 +82,8 @@ EXAMPLES = {
     'synth-corpus': ['gesture synth-corpus -o corpus --minutes 100 --jobs 2'],
     'train': ['gesture train data/me -o runs/me --init-model models/default.onnx'],
     'export': ['gesture export runs/me -o models/me.onnx'],
-    'make-live': ['gesture make-live models/me.onnx -o models/me_live.onnx --match-speed val_speech/'],
+    'make-live': ['gesture make-live models/me.onnx -o models/me_live.onnx '
+                  '--match-speed val_speech/'],
     'evaluate': ['gesture evaluate models/default.onnx data/me'],
     'bench': ['gesture bench --json out/bench.json', 'gesture bench --curve --plot'],
     'dataset info': ['gesture dataset info data/me'],
