@@ -96,6 +96,20 @@ def test_silence_noise_and_bad_shapes_hear_nothing():
         prosody.analyse(np.zeros((100, 2)), RATE)
 
 
+def test_speech_activity_ends_in_pauses_under_noise_10_db_down():
+    """A noise floor less than ACTIVITY_DB below the speech does not make the pauses speech."""
+    from gesture_node.data.synth import room
+    times = np.concatenate([0.5 + 0.3 * np.arange(8), 5.0 + 0.3 * np.arange(8)])
+    clean = syllables(times, [i % 3 == 1 for i in range(16)])
+    level = room.active_rms(clean, RATE) * 10.0 ** (-10.0 / 20.0)
+    noisy = clean + level * room.coloured_noise(clean.size, 1, np.random.default_rng(3))
+    for x in (clean, noisy):
+        intervals = prosody.analyse(x, RATE).intervals
+        assert len(intervals) == 2, intervals                    # the 2.5 s pause is a pause
+        assert abs(intervals[0][0] - 0.5) < 0.1 and abs(intervals[1][0] - 5.0) < 0.1
+        assert abs(intervals[0][1] - 2.76) < 0.15 and abs(intervals[1][1] - 7.26) < 0.15
+
+
 @pytest.mark.parametrize('kind', ['silence', 'noise'])
 def test_teacher_rests_without_syllables(kind):
     rng = np.random.default_rng(1)

@@ -22,8 +22,10 @@ can become a training clip. All times are seconds on the audio's own time line.
 * Intensity: the level (dB) of the 300-3000 Hz band (where vowels carry their energy) in
   25 ms Hann windows every 10 ms, smoothed by a 15 ms Gaussian.
 * Speech activity: frames within ``ACTIVITY_DB`` of the loud end of the intensity (its 99th
-  percentile), merged across gaps shorter than ``MERGE_GAP_S``; runs shorter than 0.1 s, and
-  runs without a syllable nucleus (noise, a door), drop.
+  percentile) and at least ``NOISE_MARGIN_DB`` above the noise floor (its 5th percentile: in a
+  noisy room or on a telephone line the floor is less than ``ACTIVITY_DB`` down, and every
+  frame would pass the first test), merged across gaps shorter than ``MERGE_GAP_S``; runs
+  shorter than 0.1 s, and runs without a syllable nucleus (noise, a door), drop.
 * Syllable nuclei (after de Jong & Wempe 2009): intensity peaks at least ``DIP_DB`` above the
   dips on both sides, no closer than ``NUCLEUS_GAP_S``, louder than the clip's median active
   intensity minus 6 dB and ``NUCLEUS_DB`` of the loud end, and voiced within 30 ms. A
@@ -63,6 +65,8 @@ BAND_HZ = (300.0, 3000.0)
 SMOOTH_S = 0.015
 ACTIVITY_DB = 35.0        # active speech: within this of the loud end of the intensity
 MERGE_GAP_S = 0.6         # pauses shorter than this do not end a phrase
+NOISE_FLOOR_PERCENTILE = 5.0
+NOISE_MARGIN_DB = 3.0     # active speech: at least this above the noise floor
 MIN_RUN_S = 0.1
 DIP_DB = 2.0              # a nucleus stands this far above the dips on both sides
 NUCLEUS_GAP_S = 0.08
@@ -207,7 +211,8 @@ def activity(level, hop_s=HOP_S, merge_gap=MERGE_GAP_S):
     if level.size == 0:
         return []
     loud_end = np.percentile(level, 99)
-    active = level > loud_end - ACTIVITY_DB
+    floor = np.percentile(level, NOISE_FLOOR_PERCENTILE)
+    active = level > max(loud_end - ACTIVITY_DB, floor + NOISE_MARGIN_DB)
     if loud_end < -70.0:          # digital silence or a whisper of noise: nothing to hear
         return []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], active.astype(np.int8), [0]])))
