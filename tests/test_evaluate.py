@@ -406,6 +406,9 @@ def test_speech_table_scores_models_on_audio_without_motion(tiny_model, eval_dat
         assert len(row['head_std']) == 3 and row['head_speed'] >= 0.0
     assert still['head_speed'] == 0.0 and max(still['head_std']) < 1e-6
     assert 'head°/s' in printed and 'front' in printed
+    assert still['head_self_shift'] is None and 'head BC/shift' in printed   # a still head
+    for row in rows.values():                         # a moving head has beats to score
+        assert (row['head_self_shift'] is None) == (row['head_speed'] == 0.0)
     assert still['teacher_share'] is None          # no beats, no share
     if teacher['self_shift'] is None or teacher['self_shift'] <= 1.0:
         assert wrong['teacher_share'] is None      # no margin to share

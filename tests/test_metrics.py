@@ -108,6 +108,32 @@ def test_motion_beats_are_the_speed_minima(first):
     assert metrics.motion_beats(skeleton.rest_sequence(90)).size == 0
 
 
+def test_head_beats_are_the_head_speed_minima():
+    grid = np.arange(0.0, 4.0, 0.02)
+    angles = np.stack([np.zeros_like(grid), 0.1 * np.sin(2 * np.pi * grid),
+                       np.zeros_like(grid)], axis=1)
+    beats, speed = metrics.head_beats(grid, angles, 50.0)
+    assert np.allclose(np.sort(beats) % 0.5, 0.25, atol=0.03)    # the extremes of the nod
+    assert speed.max() == pytest.approx(0.2 * np.pi, rel=0.01)   # rad/s
+    still = metrics.head_beats(grid, np.zeros((len(grid), 3)), 50.0)[0]
+    assert still.size == 0
+
+
+def test_head_beat_times_of_a_sequence_follow_its_nods():
+    """Nods whose still points come at given times: the beats are there, 15 fps or not."""
+    n = 90
+    t = np.arange(n) / FPS
+    seq = skeleton.rest_sequence(n)
+    head = np.zeros((n, 3), np.float32)
+    head[:, 1] = 0.1 * np.sin(2 * np.pi * (t - 0.4) / 1.2 + np.pi / 2)   # extremes at 0.4 + 0.6 k
+    seq.head_rotation = head
+    beats = metrics.head_beat_times(seq)
+    expected = 0.4 + 0.6 * np.arange(10)
+    expected = expected[(expected > 0.1) & (expected < t[-1] - 0.1)]
+    assert beats.size == expected.size
+    assert np.abs(np.sort(beats) - expected).max() < 0.04
+
+
 def test_beat_consistency_formula():
     a = np.array([1.0, 2.0, 3.0])
     assert metrics.beat_consistency(a, a) == 1.0

@@ -14,8 +14,6 @@
 
 """The robot-stacks bench: the SwayRollRT re-implementation and the section's figures."""
 
-import math
-
 import numpy as np
 import pytest
 
@@ -36,14 +34,6 @@ def test_sway_is_still_in_silence_and_within_its_amplitudes_in_speech():
     assert np.all(np.abs(speaking) <= limit + 1e-9)
     assert np.abs(speaking).max(axis=0) == pytest.approx(limit, rel=0.15)
     assert np.abs(angles[times > 5.0]).max() < 1e-3                      # released in silence
-
-
-def test_head_beats_are_speed_minima():
-    grid = np.arange(0.0, 4.0, 0.02)
-    angles = np.stack([np.zeros_like(grid), 0.1 * np.sin(2 * math.pi * grid),
-                       np.zeros_like(grid)], axis=1)
-    beats, _ = robot_stacks.head_beats(grid, angles)
-    assert np.allclose(np.sort(beats) % 0.5, 0.25, atol=0.03)    # extremes of the sine
 
 
 def test_section_figures_on_a_sentence(tmp_path):

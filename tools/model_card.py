@@ -105,6 +105,11 @@ def head(r):
     return '/'.join(f'{v:.1f}' for v in r['head_std']) + f' ° · {r["head_speed"]:.1f} °/s'
 
 
+def head_timing(r):
+    """Format a row's head self-shift ratio (its beats against the speech's onsets)."""
+    return '–' if r.get('head_self_shift') is None else number(r['head_self_shift'])
+
+
 def speech_table(entry):
     """Tabulate the speech-only metrics (``gesture evaluate --speech``) of one recorded set."""
     rows = []
@@ -116,11 +121,12 @@ def speech_table(entry):
                      share(r), number(r['bc']) + interval(r['bc_ci']), r['motion_beats'],
                      number(r['arm_speed']), number(r['l1div']),
                      number(r['jaw_r_loudness'], 2, signed=True), percent(r['rest_in_time']),
-                     percent(r['bone_frames_over_20']), head(r), percent(r.get('hands_front'))])
+                     percent(r['bone_frames_over_20']), head(r), head_timing(r),
+                     percent(r.get('hands_front'))])
     return table(['motion', 'self-shift ratio [95 % CI]', "share of the teacher's margin",
                   'BC [95 % CI]', 'motion beats', 'arm speed (m/s)', 'L1div (m)',
                   'jaw r with loudness', 'pauses at rest ≤ 0.5 s', 'bone > 20 % off',
-                  'head std x/y/z · speed', 'hands in front'], rows)
+                  'head std x/y/z · speed', 'head self-shift', 'hands in front'], rows)
 
 
 def heldout_table(metrics):
@@ -134,10 +140,11 @@ def heldout_table(metrics):
                          number(r['self_shift']) + interval(r['self_shift_ci']), share(r),
                          number(r['arm_speed']), number(r['l1div']),
                          number(r['jaw_r_loudness'], 2), percent(r['rest_in_time']), head(r),
-                         percent(r.get('hands_front'))])
+                         head_timing(r), percent(r.get('hands_front'))])
     return table(['speech', 'motion', 'self-shift ratio [95 % CI]',
                   "share of the teacher's margin [95 % CI]", 'arm speed (m/s)', 'L1div (m)',
-                  'jaw r', 'pauses at rest', 'head std x/y/z · speed', 'hands in front'], rows)
+                  'jaw r', 'pauses at rest', 'head std x/y/z · speed', 'head self-shift',
+                  'hands in front'], rows)
 
 
 def phone_table(metrics):
@@ -267,6 +274,10 @@ def default_targets(card, live_card=None):
     rows.append(row(f"head angular speed (°/s), BEAT2 audio (half the speaker's: "
                     f'{half_speed:.1f})', '≥ half', f'{beat2["head_speed"]:.1f}',
                     beat2['head_speed'] >= half_speed))
+    teacher = speech['beat2_test']['teacher']
+    rows.append(row("head beats with the speech (head self-shift), BEAT2 audio (the teacher's: "
+                    f'{number(teacher.get("head_self_shift"))})', '(reported)',
+                    number(beat2.get('head_self_shift')), None))
     for key, name in (('test_read', 'read test'), ('test_ami', 'AMI test')):
         r = speech[key]['default']
         rows.append(row(f'hands in front of the torso, {name}', '≥ 40 %',

@@ -25,8 +25,9 @@ Pollen's SwayRollRT (gesture_node/bench/sway_roll_reimpl.py, from its documented
 
 * ``*_head_self_shift``: the self-shift beat ratio (gesture_node.evaluate.metrics) applied to
   head angular speed: motion beats are the local minima of |d(roll, pitch, yaw)/dt| (both
-  series on one 50 Hz grid; a minimum counts when its prominence is at least 10 % of the
-  series' 95th-percentile speed, so both are judged relative to their own scale), audio beats
+  series on one 50 Hz grid; metrics.head_beats: a minimum counts when its prominence is at
+  least 10 % of the series' 95th-percentile speed, so both are judged on their own scale; the
+  model's own head is scored the same way by gesture evaluate), audio beats
   the spectral-flux onsets; BC against the clip's own speech over the mean BC against speech
   shifted 1-5.5 s (1 = chance), clips pooled, with its bootstrap interval;
 * ``*_head_std_deg`` (per axis, speech only) and ``*_speed_speech_dps`` /
@@ -56,7 +57,6 @@ import os
 import pathlib
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from gesture_node import frames
 from gesture_node.audio import analysis
@@ -69,7 +69,6 @@ from gesture_node.robot import reachy_mini as rm
 
 GRID_HZ = 50.0
 SHOWN_HEAD_GAIN = 2.0   # the third column: the reachy_mini node's head_gain parameter at 2
-PROMINENCE = 0.1        # of the 95th-percentile angular speed
 DEG = 180.0 / math.pi
 TARGETS = {'nao_lag_median_ms': ('<=', 100.0), 'reachy_limit_violations': ('<=', 0.0),
            'reachy_head_range_ratio': ('>=', 0.8),
@@ -117,15 +116,6 @@ def _resample(times, values, grid):
     return np.stack([np.interp(grid, times, values[:, j]) for j in range(values.shape[1])], 1)
 
 
-def head_beats(times, angles):
-    """Return (times of the local minima of head angular speed, the speed); see the module."""
-    speed = np.linalg.norm(np.gradient(angles, axis=0), axis=1) * GRID_HZ
-    if speed.size < 3 or np.percentile(speed, 95) <= 0:
-        return np.zeros(0), speed
-    idx, _ = find_peaks(-speed, prominence=PROMINENCE * np.percentile(speed, 95))
-    return times[idx], speed
-
-
 def _pause_mask(clip_audio, grid):
     n = max(1, int(len(clip_audio) / features.SAMPLE_RATE * frames.FPS))
     loud = analysis.loudness_db(clip_audio, n)
@@ -148,7 +138,7 @@ def _motion_figures(prefix, series, clips):
     """Return the self-shift, std and speeds of [(grid, angles)], one per clip."""
     pooled, std, speech_speed, pause_speed = [], [], [], []
     for (grid, angles), clip in zip(series, clips):
-        beats, speed = head_beats(grid, angles)
+        beats, speed = metrics.head_beats(grid, angles, GRID_HZ)
         duration = len(clip.audio) / features.SAMPLE_RATE
         pooled.append((beats, analysis.audio_onsets(clip.audio), duration))
         pause = _pause_mask(clip.audio, grid)

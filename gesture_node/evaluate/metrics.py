@@ -76,6 +76,8 @@ from gesture_node import skeleton
 BC_SIGMA = 0.1                  # s, beat consistency tolerance
 SELF_SHIFTS_S = tuple(0.5 * k for k in range(2, 12))   # 1.0 .. 5.5 s, the self-shift ratio
 BEAT_PROMINENCE = 0.02          # m/s, smallest speed dip that counts as a motion beat
+HEAD_GRID_HZ = 50.0             # the head's angles are resampled to this grid for its beats
+HEAD_BEAT_PROMINENCE = 0.1      # of the 95th-percentile head speed: a head beat's speed dip
 SILENCE_DB = -45.0              # quieter frames are silence (speech is at -20 dBFS)
 MIN_PAUSE_S = 0.5
 REST_EPSILON = 0.05             # m, mean body-joint distance that counts as "at rest"
@@ -135,6 +137,37 @@ def motion_beats(seq, prominence=BEAT_PROMINENCE):
         offset = 0.5 * (a - c) / curvature if curvature > 0 else 0.0
         times.append((i + float(np.clip(offset, -0.5, 0.5))) / seq.fps)
     return np.array(times)
+
+
+def head_beats(times, angles, rate):
+    """
+    Return (times of the local minima of head angular speed, the speed in rad/s).
+
+    ``angles``: (T, 3) head angles (rad) sampled at ``rate`` Hz at ``times``. A minimum counts
+    when its prominence is at least HEAD_BEAT_PROMINENCE of the series' 95th-percentile speed,
+    so a small head and a large one are each judged on their own scale; the stillest points
+    between nods and turns are the head's beats, as speed minima are the arms'.
+    """
+    angles = np.asarray(angles, np.float64)
+    times = np.asarray(times, np.float64)
+    if len(angles) < 3:
+        return np.zeros(0), np.zeros(len(angles))
+    speed = np.linalg.norm(np.gradient(angles, axis=0), axis=1) * rate
+    if np.percentile(speed, 95) <= 0:
+        return np.zeros(0), speed
+    idx, _ = find_peaks(-speed, prominence=HEAD_BEAT_PROMINENCE * np.percentile(speed, 95))
+    return times[idx], speed
+
+
+def head_beat_times(seq):
+    """Return the head beats (s) of a GestureSequence: :func:`head_beats` at HEAD_GRID_HZ."""
+    r = np.asarray(seq.head_rotation, np.float64)
+    if len(r) < 2:
+        return np.zeros(0)
+    times = np.arange(len(r)) / seq.fps
+    grid = np.arange(0.0, times[-1], 1.0 / HEAD_GRID_HZ)
+    angles = np.stack([np.interp(grid, times, r[:, j]) for j in range(3)], axis=1)
+    return head_beats(grid, angles, HEAD_GRID_HZ)[0]
 
 
 def beat_scores(motion_times, audio_times, sigma=BC_SIGMA):

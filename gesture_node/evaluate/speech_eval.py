@@ -89,6 +89,8 @@ COLUMNS = (
     ('head_std', 'head°', '{:.1f}/{:.1f}/{:.1f}',
      "std of the head's rotation per axis (degrees, x/y/z of the axis-angle)"),
     ('head_speed', 'head°/s', '{:.1f}', 'mean angular speed of the head (degrees/s)'),
+    ('head_self_shift', 'head BC/shift', '{:.3f}',
+     "the self-shift ratio of the head's beats (angular-speed minima, metrics.head_beats)"),
     ('hands_front', 'front', '{:.0%}',
      'share of speech time x hands with the wrist >= 10 cm above the hips, in front'),
 )
@@ -175,7 +177,7 @@ def scored_metrics(sequences, speech):
     """
     scores, beats, speed, div, jaw, bones, timelines = [], 0, [], [], [], [], []
     rested, pauses = [], 0
-    heads, head_speeds, head_steps, placed = [], [], [], []
+    heads, head_speeds, head_steps, placed, head_timelines = [], [], [], [], []
     seconds = 0.0
     for seq, clip in zip(sequences, speech):
         t = min(len(seq), len(clip.loudness))
@@ -185,6 +187,7 @@ def scored_metrics(sequences, speech):
         onsets = analysis.audio_onsets(clip.audio)
         scores.append(metrics.beat_scores(times, onsets))
         timelines.append((times, onsets, t / seq.fps))
+        head_timelines.append((metrics.head_beat_times(seq), onsets, t / seq.fps))
         seconds += t / seq.fps
         speed.append(metrics.arm_speed(seq).mean())
         div.append(metrics.l1_diversity(metrics.keypoints(seq)))
@@ -206,6 +209,7 @@ def scored_metrics(sequences, speech):
                                                        for c, p in zip(speech, placed)]))
     shift_scores = metrics.pooled_self_shift_scores(timelines)
     ratio, ratio_ci = metrics.self_shift_ratio(*shift_scores)
+    head_ratio, _ = metrics.self_shift_ratio(*metrics.pooled_self_shift_scores(head_timelines))
     return {
         'self_shift': ratio,
         'self_shift_ci': ratio_ci,
@@ -223,6 +227,7 @@ def scored_metrics(sequences, speech):
         'bone_frames_over_20': metrics.frames_over(np.concatenate(bones)),
         'head_std': [float(v) for v in np.degrees(np.concatenate(heads).std(axis=0))],
         'head_speed': float(sum(head_speeds) / max(1, sum(head_steps))),
+        'head_self_shift': head_ratio,
         'hands_front': space['front'] if space else None,
         'hand_space': space,
     }, shift_scores
