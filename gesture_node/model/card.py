@@ -159,9 +159,9 @@ def card_smoothing_sigma(card):
 
 
 def card_emphasis(card):
-    """Return (gain, time constant in s) of a card's stroke emphasis, or None where it has none."""
+    """Return (gain, time constant in s) of a card's stroke emphasis; None for none or gain 0."""
     entry = card.get('emphasis')
-    if not entry:
+    if not entry or not entry['gain']:
         return None
     return float(entry['gain']), float(entry['time_constant_s'])
 
