@@ -151,7 +151,7 @@ def test_match_speed_finds_the_emphasis_that_made_a_speed(windowed_path, speech_
     assert speeds['live'] == pytest.approx(speeds['source_exact'], rel=2e-3)
     assert len(lines) == 3 and 'emphasis gain 0.8' in lines[-1]
     no_gain = runtime.GestureModel({**card, 'emphasis': {'gain': 0.0, 'time_constant_s': 0.6}},
-                                  data, where='gain 0')
+                                   data, where='gain 0')
     assert no_gain.emphasis is None and no_gain.stroke_emphasis() is None   # gain 0: no filter
 
 
