@@ -47,17 +47,7 @@ the servo does when it finds no RC signal at boot); the PID gains (stored, but t
 shaft tracks its profile exactly), any load on the shaft (current and PWM modes hold still).
 """
 
-import collections
-import fcntl
-import os
-import secrets
-import select
-import struct
-import tempfile
-import termios
-import threading
 import time
-import tty
 
 from gesture_node.drivers.emulators import protocol2 as p2
 from gesture_node.drivers.emulators.dynamixel_process import bus_servos
@@ -68,44 +58,11 @@ from gesture_node.drivers.emulators.dynamixel_tables import GOAL_POSITION
 from gesture_node.drivers.emulators.dynamixel_tables import GOAL_RECORD
 from gesture_node.drivers.emulators.dynamixel_tables import MODELS
 from gesture_node.drivers.emulators.dynamixel_tables import TICKS_PER_REV
+from gesture_node.drivers.emulators.pty_bus import PtyBus
 from gesture_node.errors import GestureError
 
 
-def _line_baud(fd):
-    """Return the line speed the driver set on the pty, in bit/s (0 when unknown)."""
-    try:
-        buf = bytearray(44)
-        fcntl.ioctl(fd, 0x802C542A, buf)  # TCGETS2 (Linux): numeric c_ispeed / c_ospeed
-        return struct.unpack_from('I', buf, 40)[0]
-    except OSError:
-        speed = termios.tcgetattr(fd)[5]
-        names = {getattr(termios, f'B{b}', None): b for b in BAUD_RATES.values()}
-        return names.get(speed, 0)
-
-
-class _Pty:
-    """A pseudo-terminal pair with the symlink `link` pointing at its slave end."""
-
-    def __init__(self, link):
-        if os.path.lexists(link) and not os.path.islink(link):
-            raise GestureError(f'refusing to replace {link}: it exists and is not a symlink')
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        self.wake_r, self.wake_w = os.pipe()
-        temporary = f'{link}.{secrets.token_hex(4)}'
-        os.symlink(os.ttyname(self.slave), temporary)
-        os.replace(temporary, link)
-        self.link = link
-
-    def close(self):
-        os.write(self.wake_w, b'x')
-
-    def release(self):
-        for fd in (self.master, self.slave, self.wake_r, self.wake_w):
-            os.close(fd)
-
-
-class DynamixelBusEmulator:
+class DynamixelBusEmulator(PtyBus):
     """
     A bus of emulated X-series servos on a pty; `port` is the path a driver opens.
 
@@ -132,74 +89,9 @@ class DynamixelBusEmulator:
         for name in sorted({name for _, name in servos}):
             if BAUD_INDEX[baud_rate] > MODELS[name].field('baud_rate').high:
                 raise GestureError(f'the {name} does not support {baud_rate} baud')
-        self.servos = [EmulatedServo(MODELS[name], i, BAUD_INDEX[baud_rate], voltage_v,
-                                     ambient_c, position) for i, name in servos]
-        self.port = link or os.path.join(
-            tempfile.gettempdir(), f'gesture_dxl_{os.getpid()}_{secrets.token_hex(3)}')
-        self.physics_hz = physics_hz
-        self.lock = threading.Lock()
-        self.instructions = 0
-        self.goal_writes = collections.deque(maxlen=goal_record)  # (monotonic time, IDs)
-        self._reader = p2.PacketReader()
-        self._bus_free_at = 0.0
-        self._pty = None
-        self._serve_thread = None
-        self._running = False
-        self._physics_thread = None
-
-    def __enter__(self):
-        """Start the bus."""
-        self.start()
-        return self
-
-    def __exit__(self, *exc):
-        """Stop the bus."""
-        self.close()
-
-    def start(self):
-        """Create the pty, start the bus and physics threads; return the port path."""
-        if self._running:
-            return self.port
-        self._running = True
-        self._physics_thread = threading.Thread(target=self._physics, daemon=True,
-                                                name='dxl-physics')
-        self._physics_thread.start()
-        try:
-            self.reconnect()
-        except BaseException:
-            self.close()
-            raise
-        return self.port
-
-    def close(self):
-        """Stop everything and remove the port symlink."""
-        self.disconnect()
-        self._running = False
-        if self._physics_thread is not None:
-            self._physics_thread.join()
-            self._physics_thread = None
-
-    def servo(self, servo_id):
-        """Return the emulated servo that currently has ID `servo_id`."""
-        for servo in self.servos:
-            if servo.servo_id == servo_id:
-                return servo
-        raise KeyError(f'no emulated servo with ID {servo_id}')
-
-    def value(self, servo_id, name):
-        """Read control-table item `name` of servo `servo_id` (thread-safe)."""
-        with self.lock:
-            return self.servo(servo_id).get(name)
-
-    def goal_write_record(self):
-        """Return a copy of ``goal_writes``: [(monotonic arrival time, IDs)], oldest first."""
-        with self.lock:
-            return list(self.goal_writes)
-
-    def _note_goals(self, now, address, length, ids):
-        """Record the servos `ids` that took a write of `length` bytes at `address` at `now`."""
-        if ids and address <= GOAL_POSITION < address + length:
-            self.goal_writes.append((now, tuple(ids)))
+        super().__init__([EmulatedServo(MODELS[name], i, BAUD_INDEX[baud_rate], voltage_v,
+                                        ambient_c, position) for i, name in servos],
+                         'dxl', p2.PacketReader(), GOAL_POSITION, link, physics_hz, goal_record)
 
     # -- fault injection -------------------------------------------------------------------
 
@@ -227,79 +119,6 @@ class DynamixelBusEmulator:
             servo = self.servo(servo_id)
             servo.stall_since = time.monotonic()
             servo.stall_after_s = after_s
-
-    def disconnect(self):
-        """Pull the cable: close the pty (the driver's port fails) and remove the symlink."""
-        pty, thread = self._pty, self._serve_thread
-        self._pty = self._serve_thread = None
-        if pty is None:
-            return
-        pty.close()
-        thread.join()
-        pty.release()
-        try:
-            os.unlink(self.port)
-        except FileNotFoundError:
-            pass
-
-    def reconnect(self):
-        """Plug the cable back: a new pty behind the same symlink path."""
-        if self._pty is not None:
-            return
-        self._reader.clear()
-        self._pty = _Pty(self.port)
-        self._serve_thread = threading.Thread(target=self._serve, args=(self._pty,),
-                                              daemon=True, name='dxl-bus')
-        self._serve_thread.start()
-
-    # -- threads ---------------------------------------------------------------------------
-
-    def _physics(self):
-        period = 1.0 / self.physics_hz
-        last = next_tick = time.monotonic()
-        while self._running:
-            next_tick += period
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_tick = time.monotonic()
-            now = time.monotonic()
-            with self.lock:
-                for servo in self.servos:
-                    servo.step(now - last, now)
-            last = now
-
-    def _serve(self, pty):
-        while True:
-            ready, _, _ = select.select([pty.master, pty.wake_r], [], [], 0.5)
-            if pty.wake_r in ready:
-                return
-            if not ready:
-                continue
-            try:
-                data = os.read(pty.master, 4096)
-            except OSError:
-                return
-            arrived = time.monotonic()
-            baud = _line_baud(pty.slave)
-            for packet in self._reader.feed(data):
-                self._transmit(pty, packet, arrived, baud)
-
-    def _transmit(self, pty, packet, arrived, baud):
-        byte_s = 10.0 / baud if baud else 0.0
-        t = max(arrived, self._bus_free_at) + packet.size * byte_s
-        with self.lock:
-            self.instructions += 1
-            replies = self._answer(packet, arrived, baud)
-        for delay, data in replies:
-            t += delay + len(data) * byte_s
-            while time.monotonic() < t:
-                time.sleep(max(0.0, t - time.monotonic()))
-            view = memoryview(data)
-            while view:
-                view = view[os.write(pty.master, view):]
-        self._bus_free_at = t
 
     # -- instructions ----------------------------------------------------------------------
 

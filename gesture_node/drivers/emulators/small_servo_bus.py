@@ -47,17 +47,10 @@ mode), compliance and PID (the shaft tracks its trapezoid exactly), MX torque co
 Feetech step/PWM modes, position calibration (0x0B) and parameter backup/recovery.
 """
 
-import collections
-import os
-import secrets
-import select
-import tempfile
-import threading
 import time
 
 from gesture_node.drivers.emulators import protocol1 as p1
-from gesture_node.drivers.emulators.dynamixel_bus import _line_baud
-from gesture_node.drivers.emulators.dynamixel_bus import _Pty
+from gesture_node.drivers.emulators.pty_bus import PtyBus
 from gesture_node.drivers.emulators.small_servo import SmallServo
 from gesture_node.drivers.emulators.small_servo_tables import dxl1_baud
 from gesture_node.drivers.emulators.small_servo_tables import FEETECH_BAUDS
@@ -99,7 +92,7 @@ def bus_servos(ids, model):
     return sorted(servos)
 
 
-class SmallServoBusEmulator:
+class SmallServoBusEmulator(PtyBus):
     """
     Protocol 1.0 Dynamixels or Feetech servos on a pty; `port` is the path a driver opens.
 
@@ -112,70 +105,12 @@ class SmallServoBusEmulator:
         """Set up servos `ids` (default 1..7) of `model` (or {id: model}) at `baud_rate`."""
         servos = bus_servos(ids, model)
         now = time.monotonic()
-        self.servos = [SmallServo(MODELS[name], i, baud_value(MODELS[name], baud_rate),
-                                  voltage_v, ambient_c, position, now) for i, name in servos]
-        self.family = self.servos[0].model.family
-        self.port = link or os.path.join(
-            tempfile.gettempdir(), f'gesture_{self.family}_{os.getpid()}_{secrets.token_hex(3)}')
-        self.physics_hz = physics_hz
-        self.lock = threading.Lock()
-        self.instructions = 0
-        self.goal_writes = collections.deque(maxlen=goal_record)
-        self._reader = p1.PacketReader()
-        self._bus_free_at = 0.0
-        self._pty = None
-        self._serve_thread = None
-        self._running = False
-        self._physics_thread = None
-
-    def __enter__(self):
-        """Start the bus."""
-        self.start()
-        return self
-
-    def __exit__(self, *exc):
-        """Stop the bus."""
-        self.close()
-
-    def start(self):
-        """Create the pty, start the bus and physics threads; return the port path."""
-        if self._running:
-            return self.port
-        self._running = True
-        self._physics_thread = threading.Thread(target=self._physics, daemon=True,
-                                                name=f'{self.family}-physics')
-        self._physics_thread.start()
-        try:
-            self.reconnect()
-        except BaseException:
-            self.close()
-            raise
-        return self.port
-
-    def close(self):
-        """Stop everything and remove the port symlink."""
-        self.disconnect()
-        self._running = False
-        if self._physics_thread is not None:
-            self._physics_thread.join()
-            self._physics_thread = None
-
-    def servo(self, servo_id):
-        """Return the emulated servo that currently has ID `servo_id`."""
-        for servo in self.servos:
-            if servo.servo_id == servo_id:
-                return servo
-        raise KeyError(f'no emulated servo with ID {servo_id}')
-
-    def value(self, servo_id, name):
-        """Read control-table item `name` of servo `servo_id` (thread-safe)."""
-        with self.lock:
-            return self.servo(servo_id).get(name)
-
-    def goal_write_record(self):
-        """Return a copy of ``goal_writes``: [(monotonic arrival time, IDs)], oldest first."""
-        with self.lock:
-            return list(self.goal_writes)
+        emulated = [SmallServo(MODELS[name], i, baud_value(MODELS[name], baud_rate), voltage_v,
+                               ambient_c, position, now) for i, name in servos]
+        self.family = emulated[0].model.family
+        super().__init__(emulated, self.family, p1.PacketReader(),
+                         emulated[0].fields['goal_position'].address, link, physics_hz,
+                         goal_record)
 
     # -- faults ----------------------------------------------------------------------------
 
@@ -210,79 +145,6 @@ class SmallServoBusEmulator:
             servo.check_health()
             servo.refresh()
 
-    def disconnect(self):
-        """Pull the cable: close the pty (the driver's port fails) and remove the symlink."""
-        pty, thread = self._pty, self._serve_thread
-        self._pty = self._serve_thread = None
-        if pty is None:
-            return
-        pty.close()
-        thread.join()
-        pty.release()
-        try:
-            os.unlink(self.port)
-        except FileNotFoundError:
-            pass
-
-    def reconnect(self):
-        """Plug the cable back: a new pty behind the same symlink path."""
-        if self._pty is not None:
-            return
-        self._reader.clear()
-        self._pty = _Pty(self.port)
-        self._serve_thread = threading.Thread(target=self._serve, args=(self._pty,),
-                                              daemon=True, name=f'{self.family}-bus')
-        self._serve_thread.start()
-
-    # -- threads ---------------------------------------------------------------------------
-
-    def _physics(self):
-        period = 1.0 / self.physics_hz
-        last = next_tick = time.monotonic()
-        while self._running:
-            next_tick += period
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                next_tick = time.monotonic()
-            now = time.monotonic()
-            with self.lock:
-                for servo in self.servos:
-                    servo.step(now - last, now)
-            last = now
-
-    def _serve(self, pty):
-        while True:
-            ready, _, _ = select.select([pty.master, pty.wake_r], [], [], 0.5)
-            if pty.wake_r in ready:
-                return
-            if not ready:
-                continue
-            try:
-                data = os.read(pty.master, 4096)
-            except OSError:
-                return
-            arrived = time.monotonic()
-            baud = _line_baud(pty.slave)
-            for packet in self._reader.feed(data):
-                self._transmit(pty, packet, arrived, baud)
-
-    def _transmit(self, pty, packet, arrived, baud):
-        byte_s = 10.0 / baud if baud else 0.0
-        t = max(arrived, self._bus_free_at) + packet.size * byte_s
-        with self.lock:
-            self.instructions += 1
-            replies = self._answer(packet, arrived, baud)
-        for delay, data in replies:
-            t += delay + len(data) * byte_s
-            while time.monotonic() < t:
-                time.sleep(max(0.0, t - time.monotonic()))
-            view = memoryview(data)
-            while view:
-                view = view[os.write(pty.master, view):]
-        self._bus_free_at = t
-
     # -- instructions ----------------------------------------------------------------------
 
     def _hearing(self, now, baud):
@@ -299,11 +161,6 @@ class SmallServoBusEmulator:
             servo.dying, servo.no_reply = False, True
             data = data[:len(data) // 2]
         return servo.return_delay_s, data
-
-    def _note_goals(self, now, address, length, ids):
-        goal = self.servos[0].fields['goal_position'].address
-        if ids and address <= goal < address + length:
-            self.goal_writes.append((now, tuple(ids)))
 
     def _answer(self, packet, now, baud):
         """Apply one instruction packet; return the replies as (delay_s, bytes), in order."""
