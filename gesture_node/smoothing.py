@@ -212,6 +212,11 @@ class StrokeEmphasis:
             out[t] = row + self.gain * (row - self._baseline)
         return out.astype(dtype)
 
+    def push_parts(self, body, hands):
+        """Emphasise (n, 42) body and (n, 126) hands frames together; return (body, hands)."""
+        motion = self.push(np.concatenate([body, hands], axis=1))
+        return motion[:, :np.shape(body)[1]], motion[:, np.shape(body)[1]:]
+
     def flush(self):
         """Nothing is held back; reset for a new stream."""
         self._baseline = None

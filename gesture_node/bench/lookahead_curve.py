@@ -103,7 +103,7 @@ def _unsmoothed_body(model, rows):
     emphasis = model.stroke_emphasis()
     if emphasis is None or not len(body):
         return body
-    return emphasis.push(np.concatenate([body, hands], axis=1))[:, :body.shape[1]]
+    return emphasis.push_parts(body, hands)[0]
 
 
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):

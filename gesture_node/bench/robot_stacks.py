@@ -112,10 +112,6 @@ def _clips(speech):
     return [speech_eval.SpeechClip(description, samples)]
 
 
-def _resample(times, values, grid):
-    return np.stack([np.interp(grid, times, values[:, j]) for j in range(values.shape[1])], 1)
-
-
 def _pause_mask(clip_audio, grid):
     n = max(1, int(len(clip_audio) / features.SAMPLE_RATE * frames.FPS))
     loud = analysis.loudness_db(clip_audio, n)
@@ -170,7 +166,7 @@ def reachy_series(seq, stream=None):
     robot = np.array([stream.tick(t) for t in grid])
     model = np.array([[u[a] for a in rm.AXES] for _, u in stream.unlimited])
     model_t = np.array([s for s, _ in stream.unlimited])
-    return grid, robot, _resample(model_t, model, grid)
+    return grid, robot, metrics.resample(model_t, model, grid)
 
 
 def _world_head(values):
@@ -243,7 +239,7 @@ def run_robot_stacks_bench(speech=None, model_path=None):
         gained.append((grid, _world_head(robot)))
         times, angles = sway_roll_reimpl.sway(clip.audio)
         sway_grid = np.arange(times[0], times[-1], 1.0 / GRID_HZ)
-        sway.append((sway_grid, _resample(times, angles, sway_grid)))
+        sway.append((sway_grid, metrics.resample(times, angles, sway_grid)))
     result = {'robot_stacks_speech': [c.path for c in clips],
               'robot_stacks_speech_s': round(sum(len(c.audio) for c in clips)
                                              / features.SAMPLE_RATE, 1),

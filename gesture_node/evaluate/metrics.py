@@ -159,6 +159,12 @@ def head_beats(times, angles, rate):
     return times[idx], speed
 
 
+def resample(times, values, grid):
+    """Interpolate (T, k) ``values`` sampled at ``times`` linearly onto ``grid``: (G, k)."""
+    values = np.asarray(values, np.float64)
+    return np.stack([np.interp(grid, times, values[:, j]) for j in range(values.shape[1])], 1)
+
+
 def head_beat_times(seq):
     """Return the head beats (s) of a GestureSequence: :func:`head_beats` at HEAD_GRID_HZ."""
     r = np.asarray(seq.head_rotation, np.float64)
@@ -166,8 +172,7 @@ def head_beat_times(seq):
         return np.zeros(0)
     times = np.arange(len(r)) / seq.fps
     grid = np.arange(0.0, times[-1], 1.0 / HEAD_GRID_HZ)
-    angles = np.stack([np.interp(grid, times, r[:, j]) for j in range(3)], axis=1)
-    return head_beats(grid, angles, HEAD_GRID_HZ)[0]
+    return head_beats(grid, resample(times, r, grid), HEAD_GRID_HZ)[0]
 
 
 def beat_scores(motion_times, audio_times, sigma=BC_SIGMA):

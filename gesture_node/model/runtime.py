@@ -449,8 +449,7 @@ class GestureModel:
         body, hands = smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma)
         emphasis = self.stroke_emphasis()
         if emphasis is not None and len(body):
-            motion = emphasis.push(np.concatenate([body, hands], axis=1))
-            body, hands = motion[:, :body.shape[1]], motion[:, body.shape[1]:]
+            body, hands = emphasis.push_parts(body, hands)
         seq = frames.GestureSequence.from_decoder_vectors(face, body, hands)
         if on_skeleton:
             seq.body, seq.hands = skeleton.constrain_to_skeleton(seq.body, seq.hands)

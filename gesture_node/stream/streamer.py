@@ -228,9 +228,7 @@ class StreamingGenerator:
         """Apply the model card's stroke emphasis (none: the frames as they are)."""
         if self._emphasis is None or not len(out):
             return out
-        motion = self._emphasis.push(np.concatenate([out.body, out.hands], axis=1))
-        return StreamedFrames(out.start, out.face, motion[:, :frames.BODY_DIM],
-                              motion[:, frames.BODY_DIM:])
+        return StreamedFrames(out.start, out.face, *self._emphasis.push_parts(out.body, out.hands))
 
     def _trim(self):
         """Drop features no future window needs (keeps the buffer bounded)."""
