@@ -46,6 +46,8 @@ COMMANDS = {
                'add_export_arguments', 'export_main'),
     'make-live': ('gesture_node.evaluate.live_emphasis',
                   'offline model -> windowed live model for microphones (no training)'),
+    'boost-head': ('gesture_node.evaluate.head_boost_fit',
+                   "model -> a copy whose head spreads as far as the teacher's (no training)"),
     'evaluate': ('gesture_node.evaluate.evaluation', 'metrics table of a model on held-out clips'),
     'bench': ('gesture_node.bench.cli', 'speed and memory benchmarks (JSON)'),
     'dataset': {
@@ -84,6 +86,8 @@ EXAMPLES = {
     'export': ['gesture export runs/me -o models/me.onnx'],
     'make-live': ['gesture make-live models/me.onnx -o models/me_live.onnx '
                   '--match-speed val_speech/'],
+    'boost-head': ['gesture boost-head models/me.onnx -o models/me.onnx '
+                   '--match-teacher val_speech/'],
     'evaluate': ['gesture evaluate models/default.onnx data/me'],
     'bench': ['gesture bench --json out/bench.json', 'gesture bench --curve --plot'],
     'dataset info': ['gesture dataset info data/me'],

@@ -56,3 +56,15 @@ def axis_angle_to_matrix(rotvec):
     if angle < 1e-12:
         return np.eye(3)
     return rotation_about(rotvec / angle, angle)
+
+
+def axis_angle_matrices(rotvecs):
+    """Return the (N, 3, 3) rotation matrices of (N, 3) axis-angle vectors (Rodrigues)."""
+    rotvecs = np.asarray(rotvecs, float).reshape(-1, 3)
+    angle = np.linalg.norm(rotvecs, axis=1)
+    axis = rotvecs / np.maximum(angle, 1e-12)[:, None]
+    k = np.zeros((len(rotvecs), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    k -= np.swapaxes(k, 1, 2)
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)

@@ -26,6 +26,7 @@ import functools
 import numpy as np
 
 from gesture_node import frames
+from gesture_node.geometry import unit
 
 _BODY_REST = {
     'head_top': (0.01, 0.0, 0.72),
@@ -211,3 +212,12 @@ def constrain_to_skeleton(body, hands):
         new_hands[..., side, :, :] = _rebuild(hands[..., side, :, :], wrist, _HAND_TREE,
                                               _REST_HAND_BONES)
     return new_body.astype(np.float32), new_hands.astype(np.float32)
+
+
+def chest_frames(body):
+    """Rotation (N, 3, 3) of the chest of (N, 13, 3) keypoints: columns x forward, y left, z up."""
+    body = np.asarray(body, np.float64)
+    z = unit(body[:, frames.BODY['neck']] - body[:, frames.BODY['spine']])
+    across = body[:, frames.BODY['left_shoulder']] - body[:, frames.BODY['right_shoulder']]
+    y = unit(across - np.sum(across * z, axis=-1, keepdims=True) * z)
+    return np.stack([np.cross(y, z), y, z], axis=-1)

@@ -220,3 +220,21 @@ class StrokeEmphasis:
     def flush(self):
         """Nothing is held back; reset for a new stream."""
         self._baseline = None
+
+
+class FilterChain:
+    """Causal motion filters run one after another on (body, hands) rows, each with state."""
+
+    def __init__(self, filters):
+        self.filters = list(filters)
+
+    def push_parts(self, body, hands):
+        """Filter (n, 42) body and (n, 126) hands rows through every filter; return both."""
+        for f in self.filters:
+            body, hands = f.push_parts(body, hands)
+        return body, hands
+
+    def flush(self):
+        """Reset every filter for a new stream."""
+        for f in self.filters:
+            f.flush()

@@ -98,12 +98,12 @@ def _speech_keys(sequences, clips):
 
 
 def _unsmoothed_body(model, rows):
-    """Return the model's exact body rows before smoothing (after its stroke emphasis, if any)."""
+    """Return the model's exact body rows before smoothing (after its motion filters, if any)."""
     _, body, hands = model.run_features(rows)
-    emphasis = model.stroke_emphasis()
-    if emphasis is None or not len(body):
+    filters = model.motion_filters()
+    if filters is None or not len(body):
         return body
-    return emphasis.push_parts(body, hands)[0]
+    return filters.push_parts(body, hands)[0]
 
 
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):

@@ -49,6 +49,11 @@ Fields (all required):
   emphasis after the smoothing (:class:`gesture_node.smoothing.StrokeEmphasis`: the fast part of
   the motion x (1 + g)), in every run of the model; ``gesture make-live --match-speed`` chooses
   it so that a live model moves as fast as its offline source, and records on what,
+* ``head_boost`` (optional, default none): ``{"gain": [roll, pitch, yaw], "band_s": [fast,
+  slow]}``, the head's phrase-scale motion given back after the smoothing and emphasis
+  (:class:`gesture_node.head_boost.HeadBoost`), in every run of the model; ``gesture
+  boost-head --match-teacher`` chooses it so that the head spreads as far as the teacher's, and
+  records on what (a live model made from the model keeps it),
 * ``onnx_sha256``: the hash of the ONNX file this card describes,
 * ``training`` (free-form: data and how it was made, iterations, wall time) and ``metrics``.
 
@@ -63,6 +68,7 @@ import os
 import numpy as np
 
 from gesture_node import frames
+from gesture_node import head_boost as head_boost_mod
 from gesture_node import smoothing as smoothing_mod
 from gesture_node.audio import features
 from gesture_node.audio import front_end as front_end_mod
@@ -164,6 +170,17 @@ def card_emphasis(card):
     if not entry or not entry['gain']:
         return None
     return float(entry['gain']), float(entry['time_constant_s'])
+
+
+def card_head_boost(card):
+    """Return (gain (3,), band (fast, slow) s) of a card's head boost; None for none or gain 0."""
+    entry = card.get('head_boost')
+    if not entry:
+        return None
+    gain = head_boost_mod.check_gain(entry['gain'])
+    if not gain.any():
+        return None
+    return gain, head_boost_mod.check_band(entry.get('band_s', head_boost_mod.BAND_S))
 
 
 def is_live(card):
@@ -344,6 +361,7 @@ def check_card(card, where):
                            f'deltas, not lookahead {lookahead} and {deltas} deltas')
     _check_smoothing(card.get('smoothing', {}), where)
     _check_emphasis(card.get('emphasis'), where)
+    _check_head_boost(card.get('head_boost'), where)
     for key in ('model_config', 'training', 'metrics'):
         if not isinstance(card[key], dict):
             raise GestureError(f'{where}: {key} must be a JSON object')
@@ -388,6 +406,17 @@ def _check_emphasis(entry, where):
             or not 0.0 < numbers[1] <= 10.0):
         raise GestureError(f'{where}: emphasis must be {{"gain": 0..{MAX_EMPHASIS_GAIN:g}, '
                            f'"time_constant_s": 0..10 s}}, not {entry!r}')
+
+
+def _check_head_boost(entry, where):
+    """Raise GestureError unless a card's ``head_boost`` is absent or {'gain', 'band_s'}."""
+    if entry is None:
+        return
+    if not isinstance(entry, dict) or 'gain' not in entry:
+        raise GestureError(f'{where}: head_boost must be {{"gain": [roll, pitch, yaw], '
+                           f'"band_s": [fast, slow]}}, not {entry!r}')
+    head_boost_mod.check_gain(entry['gain'], f'{where}: head_boost')
+    head_boost_mod.check_band(entry.get('band_s', head_boost_mod.BAND_S), f'{where}: head_boost')
 
 
 def load_model_files(onnx_path):

@@ -19,7 +19,8 @@ Generator inference on onnxruntime (CPU, no torch): MFCC frames in, gesture fram
 :meth:`GestureModel.generate` = normalise the features with the card's statistics -> run the
 network -> denormalise (face clipped to [0, 1]) -> Gaussian smoothing of body, head rotation
 and hands with the card's σ (``smoothing.sigma``, the one the model was chosen with; 1.5 frames
-where a card does not say) -> :class:`gesture_node.frames.GestureSequence`.
+where a card does not say) -> the card's causal motion filters (stroke emphasis, head boost:
+:meth:`GestureModel.motion_filters`) -> :class:`gesture_node.frames.GestureSequence`.
 
 A model conditioned on style and energy (card ``conditioning``) reads constant channels after the
 audio features: :meth:`GestureModel.set_condition` chooses them (the card's default style and
@@ -38,6 +39,7 @@ import numpy as np
 import onnxruntime as ort
 
 from gesture_node import frames
+from gesture_node import head_boost as head_boost_mod
 from gesture_node import share
 from gesture_node import skeleton
 from gesture_node import smoothing
@@ -205,6 +207,7 @@ class GestureModel:
         self.windowed = card_mod.is_windowed(card)
         self.smoothing_sigma = card_mod.card_smoothing_sigma(card)
         self.emphasis = card_mod.card_emphasis(card)
+        self.head_boost = card_mod.card_head_boost(card)
         full = features.FeatureNormalizer.from_dict(card['input_normalization'])
         n_cond = card_mod.conditioning_dim(card)
         self.input_dim = len(full.mean) - n_cond       # the rows it is fed: audio features
@@ -435,21 +438,34 @@ class GestureModel:
         gain, seconds = self.emphasis
         return smoothing.StrokeEmphasis(frames.BODY_DIM + frames.HANDS_DIM, gain, seconds)
 
+    def motion_filters(self):
+        """
+        Return fresh causal filters of the smoothed (body, hands) rows, or None for none.
+
+        In order: the card's stroke emphasis (``emphasis``), then its head boost
+        (``head_boost``, :class:`gesture_node.head_boost.HeadBoost`). Offline runs, streams and
+        benchmarks all take them from here.
+        """
+        filters = [f for f in (self.stroke_emphasis(),
+                               head_boost_mod.HeadBoost(*self.head_boost) if self.head_boost
+                               else None) if f is not None]
+        return smoothing.FilterChain(filters) if filters else None
+
     def generate(self, mfcc, chunk_frames=None, sigma=None, on_skeleton=True):
         """
         Raw (T, 28) features (32 with prosody: :meth:`features`) -> a GestureSequence of T frames.
 
         Body, head rotation and hands get the Gaussian of ``sigma`` frames (None: the card's,
-        :attr:`smoothing_sigma`), then the card's stroke emphasis (:meth:`stroke_emphasis`);
+        :attr:`smoothing_sigma`), then the card's motion filters (:meth:`motion_filters`);
         then (``on_skeleton``) every bone is set to the canonical skeleton's length
         (skeleton.constrain_to_skeleton).
         """
         sigma = self.smoothing_sigma if sigma is None else sigma
         face, body, hands = self.run_features(mfcc, chunk_frames)
         body, hands = smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma)
-        emphasis = self.stroke_emphasis()
-        if emphasis is not None and len(body):
-            body, hands = emphasis.push_parts(body, hands)
+        filters = self.motion_filters()
+        if filters is not None and len(body):
+            body, hands = filters.push_parts(body, hands)
         seq = frames.GestureSequence.from_decoder_vectors(face, body, hands)
         if on_skeleton:
             seq.body, seq.hands = skeleton.constrain_to_skeleton(seq.body, seq.hands)

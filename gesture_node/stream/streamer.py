@@ -38,8 +38,9 @@ hands; never the face):
   (see :class:`gesture_node.smoothing.CausalSmoother`);
 * ``'none'``: raw network frames.
 
-Then the card's stroke emphasis where it has one (``emphasis``; causal, so the frames equal the
-offline run's: :meth:`GestureModel.stroke_emphasis`), before the bones are set to the skeleton.
+Then the card's motion filters where it has them (stroke emphasis, head boost; causal, so the
+frames equal the offline run's: :meth:`GestureModel.motion_filters`), before the bones are set
+to the skeleton.
 
 Latency of a frame = lookahead + smoothing delay + the MFCC window and delta look-ahead
 (:attr:`StreamingMFCC.latency_samples`) + compute + transport; :meth:`StreamingGenerator.latency`
@@ -132,7 +133,7 @@ class StreamingGenerator:
         else:
             self._smoother = None
             self.smoothing_delay = 0
-        self._emphasis = model.stroke_emphasis()     # the card's, after the smoothing
+        self._filters = model.motion_filters()       # the card's, after the smoothing
         self._faces = deque()        # raw face rows waiting for their smoothed motion
         self.hop_seconds = []        # wall time of every network run
 
@@ -177,7 +178,7 @@ class StreamingGenerator:
             raw = self._compute(self._next, emit_end, final)
         else:
             raw = None
-        out = self._emphasize(self._smooth(raw, final))
+        out = self._filter(self._smooth(raw, final))
         self._trim()
         if self.on_skeleton and len(out):
             out = _on_skeleton(out)
@@ -224,11 +225,11 @@ class StreamingGenerator:
         self._emitted += n
         return out
 
-    def _emphasize(self, out):
-        """Apply the model card's stroke emphasis (none: the frames as they are)."""
-        if self._emphasis is None or not len(out):
+    def _filter(self, out):
+        """Apply the model card's motion filters (none: the frames as they are)."""
+        if self._filters is None or not len(out):
             return out
-        return StreamedFrames(out.start, out.face, *self._emphasis.push_parts(out.body, out.hands))
+        return StreamedFrames(out.start, out.face, *self._filters.push_parts(out.body, out.hands))
 
     def _trim(self):
         """Drop features no future window needs (keeps the buffer bounded)."""

@@ -146,14 +146,6 @@ def hand_shapes(hands_image, width, height):
     return to_rep(rel * scale[..., None, None])
 
 
-def chest_frames(body):
-    """Rotation (N, 3, 3) of the chest: columns x forward, y left, z up (spine -> neck)."""
-    z = unit(body[:, frames.BODY['neck']] - body[:, frames.BODY['spine']])
-    across = body[:, frames.BODY['left_shoulder']] - body[:, frames.BODY['right_shoulder']]
-    y = unit(across - np.sum(across * z, axis=-1, keepdims=True) * z)
-    return np.stack([np.cross(y, z), y, z], axis=-1)
-
-
 def matrix_head_axes(face_matrix):
     """Head axes (N, 3, 3), MediaPipe axes, columns forward/left/up, from face matrices."""
     m = np.asarray(face_matrix, np.float64)[:, :3, :3]
@@ -167,7 +159,7 @@ def matrix_head_axes(face_matrix):
 def head_rotation(axes_mp, body):
     """Axis-angle (N, 3) of head axes (MediaPipe axes) relative to the chest; NaN if unknown."""
     head = MP_TO_REP @ np.asarray(axes_mp, np.float64)
-    rel = np.swapaxes(chest_frames(body), -1, -2) @ head
+    rel = np.swapaxes(skeleton.chest_frames(body), -1, -2) @ head
     out = np.full((len(rel), 3), np.nan)
     ok = np.isfinite(rel).all(axis=(1, 2))
     if ok.any():
