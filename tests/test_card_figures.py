@@ -73,3 +73,23 @@ def test_live_fidelity_of_a_model_against_itself_is_stored(tmp_path, speech):
         'metrics']['live_fidelity/validation']
     assert set(entry['relative_percent']) == {'self_shift', 'jaw_r_loudness', 'arm_speed'}
     assert entry['default_exact']['arm_speed'] > 0 and str(speech) in entry['speech']
+
+
+def test_a_bench_curve_is_stored_with_only_the_rows_the_card_shows(tmp_path):
+    model = make_model(tmp_path, 'live_m', seed=6)
+    rows = [{'model': 'default', 'lookahead_ms': 'exact', 'self_shift': 1.1},
+            {'model': 'default', 'lookahead_ms': 133.3, 'self_shift': 1.05},
+            {'model': 'live', 'lookahead_ms': 133.3, 'self_shift': 1.07},
+            {'model': 'live', 'lookahead_ms': 0.0, 'note': 'below its lookahead'}]
+    bench = tmp_path / 'curve.json'
+    bench.write_text(json.dumps({'lookahead_curve': {'speech_seconds': 30.0, 'block_ms': 20.0,
+                                                     'rows': rows}}))
+    assert _tool().main(['curve', model, f'grid={bench}']) == 0
+    entry = json.loads(pathlib.Path(model).with_suffix('.json').read_text())[
+        'metrics']['lookahead_curve/grid']
+    assert entry['rows'] == [rows[0], rows[2]] and entry['speech_seconds'] == 30.0
+    with pytest.raises(SystemExit, match='NAME=BENCH.json'):
+        _tool().main(['curve', model, str(bench)])
+    bench.write_text(json.dumps({'rows': rows[1:2]}))
+    with pytest.raises(SystemExit, match='no default-exact or live rows'):
+        _tool().main(['curve', model, f'grid={bench}'])

@@ -19,6 +19,8 @@ The model-card figures that ``gesture evaluate`` does not make, stored in the ca
         heldout=out/speech/test_read,out/speech/test_ami beat2_test=../shared/data/beat2
     python tools/card_figures.py live models/default.onnx models/live.onnx
         out/speech/val_read out/speech/val_ami
+    python tools/card_figures.py curve models/live.onnx
+        beat2_5_takes=out/curve_beat2.json grid_10_sentences=out/curve_grid.json
 
 (one command each).
 
@@ -29,11 +31,14 @@ the left / right wrist-speed correlation; stored as the card's ``metrics.styles`
 ``--describe`` as its ``speech`` line). ``live``: the live model streamed at its lookahead in
 20 ms blocks with causal smoothing against the default's exact (offline) output on the same
 speech (issue #28's fidelity target: each within 5 %), stored in the live card as
-``metrics.live_fidelity/validation``. tools/model_card.py turns both into tables of
-docs/model_card.md.
+``metrics.live_fidelity/validation``. ``curve``: the rows of ``gesture bench --curve --json
+F`` that the card's tables show (the default exact, the live model at each lookahead), stored in
+the live card as ``metrics.lookahead_curve/NAME`` (``gesture make-live`` writes a card without
+metrics, so this follows it). tools/model_card.py turns them into tables of docs/model_card.md.
 """
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -127,6 +132,18 @@ def live_fidelity(default, live, folders):
     return out
 
 
+def curve_entry(bench):
+    """Return the card entry of a ``gesture bench --curve --json`` result: the shown rows."""
+    curve = bench.get('lookahead_curve', bench)
+    rows = [r for r in curve['rows']
+            if (r['model'] == 'default' and r['lookahead_ms'] == 'exact')
+            or (r['model'] == 'live' and 'note' not in r)]
+    if not rows:
+        raise SystemExit('no default-exact or live rows in that curve')
+    return {'speech_seconds': curve.get('speech_seconds'), 'block_ms': curve.get('block_ms'),
+            'rows': rows}
+
+
 def _sets(specs):
     sets = {}
     for spec in specs:
@@ -151,8 +168,20 @@ def main(argv=None):
     live.add_argument('live')
     live.add_argument('folders', nargs='+')
     live.add_argument('--describe', default='', help="the card's line saying what the speech is")
+    curve = sub.add_parser('curve', help='record gesture bench --curve results in the live card')
+    curve.add_argument('live')
+    curve.add_argument('curves', nargs='+', metavar='NAME=BENCH.json')
     args = parser.parse_args(argv)
-    if args.command == 'styles':
+    if args.command == 'curve':
+        for spec in args.curves:
+            name, sep, path = spec.partition('=')
+            if not sep or not name or not path:
+                raise SystemExit(f'{spec!r}: give a curve as NAME=BENCH.json')
+            with open(path, encoding='utf-8') as f:
+                entry = curve_entry(json.load(f))
+            evaluation.record_in_card(args.live, f'lookahead_curve/{name}', entry)
+            print(f'{args.live}: metrics.lookahead_curve/{name} ({len(entry["rows"])} rows)')
+    elif args.command == 'styles':
         model = runtime.GestureModel.load(args.model)
         report = styles_figures(model, _sets(args.sets))
         report['speech'] = args.describe or ', '.join(args.sets)

@@ -372,6 +372,7 @@ def default_recipe(card):
         ['smoothing', f'Gaussian σ {card.get("smoothing", {}).get("sigma", 1.5):g} frames'
                       + (f': {card["smoothing"]["note"]}' if card.get('smoothing', {}).get('note')
                          else '')],
+        *head_boost_rows(card),
         ['started from', t['init_model']],
         ['method', f'{t["method"]}; objective {objective} ({t["objective"]["units"]} units); '
                    'the adversarial weight is unused by the regression method'],
@@ -384,6 +385,24 @@ def default_recipe(card):
         ['ONNX sha256', f'`{card["onnx_sha256"]}`'],
     ]
     return table(['', 'default.onnx'], rows)
+
+
+def head_boost_rows(card, kept=''):
+    """Return the 'head boost' row of a card that has one (none otherwise)."""
+    boost = card.get('head_boost')
+    if not boost:
+        return []
+    how = boost.get('note', '')
+    if 'head_std_deg' in boost:
+        std = boost['head_std_deg']
+        how = (f'chosen on {boost["chosen_on"]} of {", ".join(boost["speech"])}: head std '
+               f'roll/pitch/yaw {"/".join(f"{v:.2f}" for v in std["before"])}° without it, '
+               f'{"/".join(f"{v:.2f}" for v in std["after"])}° with it, the teacher '
+               f'{"/".join(f"{v:.2f}" for v in std["teacher"])}°')
+    band = boost.get('band_s', [1.0, 4.0])
+    return [['head boost', f'gains roll/pitch/yaw {"/".join(f"{v:g}" for v in boost["gain"])} '
+                           f'on the {band[0]:g}–{band[1]:g} s band of the head rotation{kept}; '
+                           f'{how}']]
 
 
 def live_recipe(card):
@@ -405,6 +424,7 @@ def live_recipe(card):
                   ' ms after it)'],
         ['ONNX sha256', f'`{card["onnx_sha256"]}`'],
     ]
+    rows[2:2] = head_boost_rows(card, ' (kept from default.onnx)')
     if emphasis:
         how = emphasis.get('note', '')
         if 'arm_speed' in emphasis:
