@@ -196,14 +196,15 @@ def test_boost_head_match_teacher_gives_the_head_the_teachers_spread(
     assert cli.main(['boost-head', str(tiny_path), '-o', str(out),
                      '--match-teacher', str(speech_wav)]) == 0
     printed = capsys.readouterr().out
-    assert 'boost-head: the teacher and' in printed and 'head boost [' in printed
+    assert "the motion teacher's head" in printed and 'head boost [' in printed
     entry = card_mod.load_model_files(out)[0]['head_boost']
     spread = entry['head_std_deg']
+    assert entry['matched'] == 'teacher'
     for k in range(3):
         if entry['gain'][k] > 0:
-            assert spread['after'][k] == pytest.approx(spread['teacher'][k], abs=0.02)
+            assert spread['after'][k] == pytest.approx(spread['target'][k], abs=0.02)
         else:
-            assert spread['before'][k] >= spread['teacher'][k]
+            assert spread['before'][k] >= spread['target'][k]
     assert entry['speech'] == [str(speech_wav.parent)] and entry['chosen_on'].startswith('1 ')
     # in place: the card is rewritten and a second match measures without the first boost
     assert cli.main(['boost-head', str(out), '-o', str(out),
@@ -212,10 +213,39 @@ def test_boost_head_match_teacher_gives_the_head_the_teachers_spread(
     assert again['gain'] == pytest.approx(entry['gain'], abs=2e-3)
 
 
+def test_boost_head_match_clips_aims_at_the_clips_tracked_heads(tiny_path, tmp_path, capsys):
+    """A video-trained model matches its held-out clips' heads, where their face was tracked."""
+    from gesture_node.data import clips
+    folder = tmp_path / 'clips'
+    folder.mkdir()
+    audio = noise_bursts(8.0, seed=13)
+    model = runtime.GestureModel.load(tiny_path)
+    own = model.generate(model.features(audio)).head_rotation.astype(np.float64)
+    n = len(own)
+    seq = skeleton.rest_sequence(n)
+    seq.head_rotation = (own + 0.5 * head_boost.HeadBoost(np.zeros(3)).band(own)).astype(
+        np.float32)                                      # a head the boost can reach
+    face = np.ones(n, np.float32)
+    face[: n // 4] = 0.0                                 # the first quarter: face lost
+    seq.head_rotation[: n // 4] = 1.0                    # garbage where it was not tracked
+    clip = clips.Clip(seq, audio, features.SAMPLE_RATE, {'confidence_face': face})
+    clips.save_clip(str(folder / 'a.npz'), clip)
+    out = tmp_path / 'm.onnx'
+    assert cli.main(['boost-head', str(tiny_path), '-o', str(out),
+                     '--match-clips', str(folder)]) == 0
+    assert "these clips' own head" in capsys.readouterr().out
+    entry = card_mod.load_model_files(out)[0]['head_boost']
+    want = np.degrees(seq.head_rotation[n // 4:].astype(np.float64).std(axis=0))
+    assert entry['matched'] == 'clips'
+    np.testing.assert_allclose(entry['head_std_deg']['target'], want, atol=0.01)
+
+
 @pytest.mark.parametrize('args, words', [
     (['--gain', '1', '9', '1'], 'gain must be three numbers from 0 to 6'),
-    (['--gain', '1', '1', '1', '--match-teacher', 'x.wav'], 'one of them'),
-    ([], 'one of them'),
+    (['--gain', '1', '1', '1', '--match-teacher', 'x.wav'], 'give one of'),
+    (['--match-clips', 'c', '--match-teacher', 'x.wav'], 'give one of'),
+    ([], 'give one of'),
+    (['--match-clips', '/no/such/clips'], 'no such dataset folder'),
     (['--gain', '1', '1', '1', '--band', '3', '2'], '0 < fast < slow'),
     (['--match-teacher', '/no/such/speech'], 'no such file or folder'),
     (['--gain', '1', '1', '1', '-o', 'x.txt'], 'must end in .onnx'),

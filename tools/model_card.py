@@ -397,8 +397,9 @@ def head_boost_rows(card, kept=''):
         std = boost['head_std_deg']
         how = (f'chosen on {boost["chosen_on"]} of {", ".join(boost["speech"])}: head std '
                f'roll/pitch/yaw {"/".join(f"{v:.2f}" for v in std["before"])}° without it, '
-               f'{"/".join(f"{v:.2f}" for v in std["after"])}° with it, the teacher '
-               f'{"/".join(f"{v:.2f}" for v in std["teacher"])}°')
+               f'{"/".join(f"{v:.2f}" for v in std["after"])}° with it, the '
+               f'{"teacher" if boost.get("matched", "teacher") == "teacher" else "clips"} '
+               f'{"/".join(f"{v:.2f}" for v in std.get("target", std.get("teacher")))}°')
     band = boost.get('band_s', [1.0, 4.0])
     return [['head boost', f'gains roll/pitch/yaw {"/".join(f"{v:g}" for v in boost["gain"])} '
                            f'on the {band[0]:g}–{band[1]:g} s band of the head rotation{kept}; '

@@ -14,7 +14,7 @@
 
 
 """
-``gesture boost-head``: a model whose card gives its head the teacher's spread back.
+``gesture boost-head``: a model whose card gives its head the spread it was trained towards.
 
 The head boost (:class:`gesture_node.head_boost.HeadBoost`) adds ``gain * b`` to the head
 rotation r, b the band of r's own phrase-scale motion. With ``--match-teacher SPEECH`` (validation
@@ -23,7 +23,9 @@ motion teacher (:func:`gesture_node.evaluate.speech_eval.teacher_motion`, the de
 energy) on the same audio and chooses, per axis, the gain at which the head's spread (the
 standard deviation of each rotation component, pooled over the speech) is the teacher's. That
 spread is var(r + g b) = var r + 2 g cov(r, b) + g^2 var b, so each axis is solved in closed form;
-an axis already as spread as the teacher's gets 0. ``--gain R P Y`` records gains directly.
+an axis already as spread as the teacher's gets 0. A model trained on video matches its own
+held-out clips instead (``--match-clips FOLDER``: the spread of the clips' head rotation where
+the face was tracked). ``--gain R P Y`` records gains directly.
 """
 
 import os
@@ -34,6 +36,7 @@ import numpy as np
 from gesture_node import head_boost
 from gesture_node.audio import features
 from gesture_node.errors import GestureError
+from gesture_node.evaluate import evaluation
 from gesture_node.evaluate import speech_eval
 from gesture_node.model import card as card_mod
 from gesture_node.model import runtime
@@ -75,39 +78,68 @@ def match_teacher(model, speech, band_s=head_boost.BAND_S, log=print):
     """
     Return the ``head_boost`` card entry that gives ``model``'s head the teacher's spread.
 
-    ``model``: a GestureModel without head boost; ``speech``: audio files or folders.
+    ``model``: a GestureModel without head boost; ``speech``: audio files or folders. The
+    teacher performs each file with the default style and energy, as ``gesture evaluate`` runs it.
     """
     clips = [speech_eval.SpeechClip(p) for p in speech_eval.speech_files(speech)]
     if not clips:
         raise GestureError('boost-head --match-teacher: no speech to match on')
-    seconds = sum(len(c.audio) for c in clips) / features.SAMPLE_RATE
-    log(f'boost-head: the teacher and {model.path} on {len(clips)} file(s), {seconds:.0f} s')
-    heads, bands, teacher = [], [], []
-    for index, clip in enumerate(clips):
-        head = np.asarray(model.generate(model.features(clip.audio)).head_rotation, np.float64)
+    material = [(clip.path, clip.audio, speech_eval.teacher_motion(clip, i).head_rotation)
+                for i, clip in enumerate(clips)]
+    return _match(model, material, band_s, log, 'teacher', "the motion teacher's")
+
+
+def match_clips(model, folders, band_s=head_boost.BAND_S, log=print):
+    """
+    Return the ``head_boost`` card entry that gives ``model``'s head the spread of real clips.
+
+    ``folders``: clip folders (``gesture annotate`` / ``gesture import`` output) held out from
+    training: the model performs each clip's audio, the target is the spread of the clip's own
+    head rotation in the frames where its face was tracked.
+    """
+    material = []
+    for folder in folders:
+        for clip in evaluation.load_eval_clips(folder):
+            tracked = clip.confidence['confidence_face'] > 0
+            material.append((os.path.join(folder, clip.name), clip.audio,
+                             clip.sequence.head_rotation[tracked]))
+    if not any(len(target) for _, _, target in material):
+        raise GestureError('boost-head --match-clips: no clip with a tracked face (head) to '
+                           'match on')
+    return _match(model, material, band_s, log, 'clips', "these clips' own")
+
+
+def _match(model, material, band_s, log, target_name, whose):
+    """Return the entry whose gains give ``model`` the spread of the material's target rows."""
+    seconds = sum(len(audio) for _, audio, _ in material) / features.SAMPLE_RATE
+    log(f'boost-head: {model.path} on {len(material)} file(s), {seconds:.0f} s, against '
+        f'{whose} head')
+    heads, bands = [], []
+    for _, audio, _ in material:
+        head = np.asarray(model.generate(model.features(audio)).head_rotation, np.float64)
         heads.append(head)
         bands.append(head_boost.HeadBoost(np.zeros(3), band_s).band(head))
-        teacher.append(speech_eval.teacher_motion(clip, index).head_rotation)
     head, band = np.concatenate(heads), np.concatenate(bands)
-    target = np.concatenate(teacher).astype(np.float64).std(axis=0)
+    target = np.concatenate([t for _, _, t in material]).astype(np.float64).std(axis=0)
     gain = solve_gain(head, band, target)
     if np.any(gain > head_boost.MAX_GAIN):
-        raise GestureError(f"boost-head --match-teacher: the teacher's spread would need gains "
+        raise GestureError(f'boost-head: {whose} spread would need gains '
                            f'{np.round(gain, 2).tolist()}, more than {head_boost.MAX_GAIN:g}')
     gain = np.round(gain, 3)
     after = (head + gain * band).std(axis=0)
     degrees = {name: np.round(np.degrees(v), 2).tolist()
-               for name, v in (('teacher', target), ('before', head.std(axis=0)),
+               for name, v in (('target', target), ('before', head.std(axis=0)),
                                ('after', after))}
     log(f'boost-head: gains roll/pitch/yaw {gain.tolist()}; head std {degrees["before"]} -> '
-        f'{degrees["after"]} deg (teacher {degrees["teacher"]})')
+        f'{degrees["after"]} deg (target {degrees["target"]})')
     return {
         'gain': gain.tolist(), 'band_s': [float(v) for v in band_s],
-        'chosen_on': f'{len(clips)} file(s), {seconds:.1f} s',
-        'speech': sorted({os.path.dirname(c.path) or '.' for c in clips}),
+        'matched': target_name,
+        'chosen_on': f'{len(material)} file(s), {seconds:.1f} s',
+        'speech': sorted({os.path.dirname(path) or '.' for path, _, _ in material}),
         'head_std_deg': degrees,
-        'note': "chosen so that the head's rotation spreads per axis as far as the motion "
-                "teacher's on this speech (boost-head --match-teacher)",
+        'note': f"chosen so that the head's rotation spreads per axis as far as {whose} head "
+                f'on this material (boost-head --match-{target_name})',
     }
 
 
@@ -135,6 +167,10 @@ def add_arguments(parser):
     parser.add_argument('--match-teacher', action='append', default=[], metavar='SPEECH',
                         help='audio file or folder (repeatable): choose the gains at which the '
                              "head spreads as far as the teacher's on it (validation speech)")
+    parser.add_argument('--match-clips', action='append', default=[], metavar='FOLDER',
+                        help='clip folder (repeatable; held out from training): choose the gains '
+                             "at which the head spreads as far as the clips' own heads (a model "
+                             'trained on video)')
     parser.add_argument('--gain', type=float, nargs=3, metavar=('ROLL', 'PITCH', 'YAW'),
                         help=f'gains to record instead (0 to {head_boost.MAX_GAIN:g}; 0 0 0 = '
                              'none)')
@@ -148,14 +184,16 @@ def main(args):
     band = head_boost.check_band(args.band, 'boost-head --band')
     if not args.output.endswith('.onnx'):
         raise GestureError(f'boost-head: the output must end in .onnx, not {args.output!r}')
-    if bool(args.match_teacher) == (args.gain is not None):
-        raise GestureError('boost-head: give --match-teacher SPEECH or --gain ROLL PITCH YAW '
-                           '(one of them)')
+    if bool(args.match_teacher) + bool(args.match_clips) + (args.gain is not None) != 1:
+        raise GestureError('boost-head: give one of --match-teacher SPEECH, --match-clips FOLDER '
+                           'or --gain ROLL PITCH YAW')
     if args.gain is not None:
         entry = {'gain': head_boost.check_gain(args.gain, 'boost-head --gain').tolist(),
                  'band_s': list(band), 'note': 'given with boost-head --gain'}
-    else:
+    elif args.match_teacher:
         entry = match_teacher(without_boost(args.model), args.match_teacher, band)
+    else:
+        entry = match_clips(without_boost(args.model), args.match_clips, band)
     boost_head(args.model, args.output, entry)
     print(f'{args.output}: head boost {entry["gain"]} (roll, pitch, yaw) over a '
           f'{band[0]:g}-{band[1]:g} s band, card {card_mod.card_path(args.output)}')
