@@ -86,7 +86,8 @@ EXAMPLES = {
     'export': ['gesture export runs/me -o models/me.onnx'],
     'make-live': ['gesture make-live models/me.onnx -o models/me_live.onnx '
                   '--match-speed val_speech/'],
-    'boost-head': ['gesture boost-head models/me.onnx -o models/me.onnx '
+    'boost-head': ['gesture boost-head models/me.onnx -o models/me.onnx --match-clips data/me_val',
+                   'gesture boost-head models/default.onnx -o models/mine.onnx '
                    '--match-teacher val_speech/'],
     'evaluate': ['gesture evaluate models/default.onnx data/me'],
     'bench': ['gesture bench --json out/bench.json', 'gesture bench --curve --plot'],

@@ -457,6 +457,29 @@ def test_fine_tuning_from_an_exported_model_and_from_a_run(toy_data, tmp_path):
                       config=tiny_config(tmp_path, method='lstm'), progress=False)
 
 
+def test_export_says_when_its_init_model_had_a_head_boost(toy_data, tmp_path, capsys):
+    """A fine-tune starts from the network, not the card: export names what it left behind."""
+    from gesture_node.evaluate import head_boost_fit
+    base = str(tmp_path / 'base')
+    trainer.train(toy_data, base, config=tiny_config(tmp_path, method='regression'),
+                  progress=False)
+    boosted = str(tmp_path / 'boosted.onnx')
+    cli.export_run(base, boosted)
+    head_boost_fit.boost_head(boosted, boosted, {'gain': [1.0, 1.0, 1.0]})
+    run = str(tmp_path / 'tuned')
+    trainer.train(toy_data, run, config=tiny_config(tmp_path, method='regression'),
+                  init_model=boosted, progress=False)
+    for init, out in ((boosted, 'tuned.onnx'), (None, 'plain.onnx')):
+        args = argparse.Namespace(run=run if init else base, output=str(tmp_path / out),
+                                  checkpoint='last', name=None, smoothing_sigma=None,
+                                  smoothing_note=None)
+        capsys.readouterr()
+        cli.export_main(args)
+        err = capsys.readouterr().err
+        assert ('has a head boost and this model has none yet' in err) == bool(init)
+        assert runtime.GestureModel.load(args.output).head_boost is None
+
+
 def test_live_model_distilled_from_an_offline_model(toy_data, tmp_path):
     """model.lookahead + data.teacher_model: the live recipe (config/train/live.yaml), tiny."""
     base = str(tmp_path / 'base')

@@ -52,8 +52,9 @@ Fields (all required):
 * ``head_boost`` (optional, default none): ``{"gain": [roll, pitch, yaw], "band_s": [fast,
   slow]}``, the head's phrase-scale motion given back after the smoothing and emphasis
   (:class:`gesture_node.head_boost.HeadBoost`), in every run of the model; ``gesture
-  boost-head --match-teacher`` chooses it so that the head spreads as far as the teacher's, and
-  records on what (a live model made from the model keeps it),
+  boost-head --match-teacher`` (or ``--match-clips`` for a model trained on video) chooses it so
+  that the head spreads as far as the teacher's (the clips'), and records on what (a live model
+  made from the model keeps it),
 * ``onnx_sha256``: the hash of the ONNX file this card describes,
 * ``training`` (free-form: data and how it was made, iterations, wall time) and ``metrics``.
 

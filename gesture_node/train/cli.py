@@ -151,6 +151,16 @@ def add_export_arguments(parser):
                         help='how that sigma was chosen (stored in the card)')
 
 
+def _init_had_head_boost(init_model):
+    """Tell whether a run's --init-model is a model file whose card has a head boost."""
+    if not init_model or not str(init_model).endswith('.onnx') or not os.path.isfile(init_model):
+        return False
+    try:
+        return card_mod.card_head_boost(card_mod.load_model_files(init_model)[0]) is not None
+    except GestureError:
+        return False
+
+
 def export_main(args):
     """Run ``gesture export`` with parsed ``args``."""
     if args.smoothing_sigma is not None and not 0.0 <= args.smoothing_sigma <= 10.0:
@@ -162,3 +172,7 @@ def export_main(args):
     print(f'{args.output}: {t["method"]} model, {t["iterations"]} iterations '
           f'({t["checkpoint"]} checkpoint), card {card_mod.card_path(args.output)}',
           file=sys.stderr)
+    if _init_had_head_boost(t.get('init_model')):
+        print(f'{args.output}: its --init-model {t["init_model"]} has a head boost and this model '
+              f'has none yet: gesture boost-head {args.output} -o {args.output} --match-clips '
+              'VALIDATION_CLIPS (or --match-teacher SPEECH) gives it one', file=sys.stderr)
