@@ -23,15 +23,20 @@ As statistical speech synthesis gives back the variance its model averages away 
 variance, Toda & Tokuda 2007), :class:`HeadBoost` adds to the head rotation r a band of its own
 slow motion, per axis:
 
-    y = r + gain * (f - s),  f, s exponential moving averages of r (time constants BAND_S: 1, 4 s)
+    y = r + gain * (f - s),  f an exponential moving average of r (1 s), s one of f (4 s)
 
-The band has no gain at zero frequency, so a still head (the rest pose in silence) stays where
-it is and the head keeps its mean pose while speaking; nods (well under a second) pass nearly
-as they are. The gains come from the model card's ``head_boost`` (``gesture boost-head``
-chooses them so that the head's spread per axis is the teacher's on validation speech). The
-head keypoints (head_center, head_top) turn with the rotation about the neck, in the chest's
-frame, so keypoints and rotation agree and every bone keeps its length. Causal and stateful:
-one push gives the same frames as the same rows pushed in any blocks.
+with one rule: s never lags a head coming back towards rest (where f is nearer rest than s, on
+the same side, s takes f's value). So a still head, at rest or not, stays where it is; motion
+away from rest over a phrase is enlarged, the return to rest is the network's own (a plain band
+would swing the head past rest when speech stops: 10° of yaw half a second into a pause on
+Reachy Mini); nods (well under a second) pass nearly as they are. Where the model reads the
+prosody channels, their speech flag gates the boost (followed over GATE_S): in a pause the
+head is the network's own within half a second. The gains come from the
+model card's ``head_boost`` (``gesture boost-head`` chooses them so that the head's spread per
+axis is the teacher's on validation speech). The head keypoints (head_center, head_top) turn
+with the rotation about the neck, in the chest's frame, so keypoints and rotation agree and
+every bone keeps its length. Causal and stateful: one push gives the same frames as the same
+rows pushed in any blocks.
 """
 
 import math
@@ -44,6 +49,7 @@ from gesture_node.errors import GestureError
 from gesture_node.geometry import axis_angle_matrices
 
 BAND_S = (1.0, 4.0)       # time constants (s) of the fast and slow averages
+GATE_S = 0.15             # the speech gate follows the speech flag with this time constant
 MAX_GAIN = 6.0            # a card's head-boost gain per axis at most
 
 HEAD_COLUMNS = slice(frames.N_BODY * 3, frames.BODY_DIM)     # head rotation in a body row
@@ -99,10 +105,17 @@ class HeadBoost:
         self.gain = check_gain(gain)
         self.band_s = check_band(band_s)
         self.alpha = np.array([1.0 - math.exp(-1.0 / (s * fps)) for s in self.band_s])
+        self.gate_alpha = 1.0 - math.exp(-1.0 / (GATE_S * fps))
         self._averages = None                      # (2, 3): fast and slow, after the last row
+        self._gate = None                          # the speech gate after the last row
 
-    def push(self, body):
-        """Boost (n, BODY_DIM) body rows (keypoints, then head rotation); return n rows."""
+    def push(self, body, speaking=None):
+        """
+        Boost (n, BODY_DIM) body rows (keypoints, then head rotation); return n rows.
+
+        ``speaking``: (n,) speech flags of the same frames (the prosody channels' ``speech``),
+        or None (no flags: always on).
+        """
         body = np.asarray(body)
         if body.ndim != 2 or body.shape[1] != frames.BODY_DIM:
             raise GestureError(f'head boost: expected body rows of shape (T, {frames.BODY_DIM}),'
@@ -110,7 +123,7 @@ class HeadBoost:
         dtype = body.dtype if np.issubdtype(body.dtype, np.floating) else np.float64
         rows = body.astype(np.float64)
         head = rows[:, HEAD_COLUMNS]
-        boosted = head + self.gain * self.band(head)
+        boosted = head + self.gain * self.term(head, speaking)
         out = rows.copy()
         out[:, HEAD_COLUMNS] = boosted
         n = len(rows)
@@ -119,20 +132,51 @@ class HeadBoost:
         return out.astype(dtype)
 
     def band(self, head):
-        """Advance the averages over (n, 3) head rotations; return their (n, 3) band f - s."""
+        """
+        Advance the averages over (n, 3) head rotations; return their (n, 3) band f - s.
+
+        s is the slow average of f, except that it never lags a head coming back: where f is
+        nearer rest (0) than s on the same side, s takes f's value. So only motion away from
+        rest is enlarged, and the head returns to rest as soon as the network returns it.
+        """
         head = np.asarray(head, np.float64).reshape(-1, 3)
         if len(head) and self._averages is None:
             self._averages = np.repeat(head[:1], 2, axis=0)
         band = np.empty_like(head)
+        fast, slow = self._averages              # views: updated in place
         for t, r in enumerate(head):        # a loop: the runtime does not load scipy.signal
-            self._averages += self.alpha[:, None] * (r - self._averages)
-            band[t] = self._averages[0] - self._averages[1]
+            fast += self.alpha[0] * (r - fast)
+            slow += self.alpha[1] * (fast - slow)
+            back = (np.abs(fast) < np.abs(slow)) & (fast * slow > 0)
+            slow[back] = fast[back]
+            band[t] = fast - slow
         return band
 
-    def push_parts(self, body, hands):
+    def term(self, head, speaking=None):
+        """
+        Advance the state over (n, 3) head rotations; return what one gain adds: gate * band.
+
+        The gate follows the speech flags (an average over GATE_S), so the boost fades within
+        half a second after speech stops and the head rests where the network rests it.
+        """
+        band = self.band(head)
+        if speaking is None:
+            return band
+        flags = np.asarray(speaking, np.float64).reshape(-1)
+        if len(flags) != len(band):
+            raise GestureError(f'head boost: {len(flags)} speech flags for {len(band)} frames')
+        gate = np.empty(len(flags))
+        for t, flag in enumerate(flags):
+            self._gate = flag if self._gate is None else (
+                self._gate + self.gate_alpha * (flag - self._gate))
+            gate[t] = self._gate
+        return gate[:, None] * band
+
+    def push_parts(self, body, hands, speaking=None):
         """Boost (n, 42) body rows; the (n, 126) hands pass as they are. Return (body, hands)."""
-        return self.push(body), hands
+        return self.push(body, speaking), hands
 
     def flush(self):
         """Nothing is held back; reset for a new stream."""
         self._averages = None
+        self._gate = None

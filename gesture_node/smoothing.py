@@ -212,7 +212,7 @@ class StrokeEmphasis:
             out[t] = row + self.gain * (row - self._baseline)
         return out.astype(dtype)
 
-    def push_parts(self, body, hands):
+    def push_parts(self, body, hands, speaking=None):
         """Emphasise (n, 42) body and (n, 126) hands frames together; return (body, hands)."""
         motion = self.push(np.concatenate([body, hands], axis=1))
         return motion[:, :np.shape(body)[1]], motion[:, np.shape(body)[1]:]
@@ -228,10 +228,14 @@ class FilterChain:
     def __init__(self, filters):
         self.filters = list(filters)
 
-    def push_parts(self, body, hands):
-        """Filter (n, 42) body and (n, 126) hands rows through every filter; return both."""
+    def push_parts(self, body, hands, speaking=None):
+        """
+        Filter (n, 42) body and (n, 126) hands rows through every filter; return both.
+
+        ``speaking``: the frames' (n,) speech flags where the model reads them, or None.
+        """
         for f in self.filters:
-            body, hands = f.push_parts(body, hands)
+            body, hands = f.push_parts(body, hands, speaking)
         return body, hands
 
     def flush(self):

@@ -84,6 +84,30 @@ def test_the_band_has_no_gain_at_rest_and_widens_slow_head_motion():
     assert slow > 1.5 and nod < 1.15 and slow > nod
 
 
+def test_a_head_coming_back_to_rest_is_not_swung_past_it():
+    """When speech stops the network brings the head back: the boost adds nothing on the way."""
+    head = np.zeros((15 * 30, 3))
+    head[15:15 * 12] = [0.03, -0.05, 0.08]                 # a turn held over a phrase, then rest
+    out = head_boost.HeadBoost([4, 4, 4]).push(_posed_rows(head))[:, head_boost.HEAD_COLUMNS]
+    assert np.abs(out[15:15 * 12, 2]).max() > 0.12           # the turn away from rest is larger
+    assert np.abs(out[15 * 12]).max() < 0.01                 # back within a frame, then the
+    np.testing.assert_allclose(out[15 * 12 + 1:], 0.0, atol=1e-12)     # input's own rest
+
+
+def test_the_speech_gate_fades_the_boost_within_half_a_second_of_silence():
+    t = np.arange(15 * 20) / 15.0
+    head = np.zeros((len(t), 3))
+    head[:, 2] = 0.05 * np.sin(2 * np.pi * 0.12 * t)       # the network still turns, slowly
+    speaking = t < 10.0
+    gated = head_boost.HeadBoost([4, 4, 4]).term(head, speaking)
+    ungated = head_boost.HeadBoost([4, 4, 4]).term(head)
+    np.testing.assert_allclose(gated[:15 * 10 - 1], ungated[:15 * 10 - 1], atol=1e-12)
+    after = slice(15 * 10 + 8, None)                           # 0.53 s into the silence on
+    assert np.abs(gated[after]).max() < 0.15 * np.abs(ungated[after]).max()
+    with pytest.raises(GestureError, match='speech flags for'):
+        head_boost.HeadBoost([1, 1, 1]).term(head, speaking[:-1])
+
+
 def test_head_points_turn_with_the_rotation_about_the_neck_in_the_chest_frame():
     old = np.array([[0.05, 0.1, -0.2], [0.0, 0.0, 0.0]])
     new = np.array([[0.15, -0.05, 0.25], [0.0, 0.2, 0.0]])
@@ -155,12 +179,26 @@ def test_a_bad_head_boost_in_a_card_is_one_clear_error(tiny_path, tmp_path, entr
         load_with_card({**card, 'head_boost': entry}, data, tmp_path)
 
 
-def test_the_runtime_and_the_stream_apply_the_cards_head_boost_alike(tiny_path, tmp_path):
+@pytest.fixture(scope='module')
+def sentence_then_silence():
+    """Return 16 kHz audio: two spoken sentences (espeak-ng), then 4 s of silence."""
+    from gesture_node.audio import io
+    from gesture_node.audio.tts import speak
+    audio = io.normalize_loudness(speak('I move my head when I talk about the weather, and '
+                                        'then I turn to the other side and go on talking.'),
+                                  features.SAMPLE_RATE)
+    return np.concatenate([audio, np.zeros(4 * features.SAMPLE_RATE, np.float32)])
+
+
+def test_the_runtime_and_the_stream_apply_the_cards_head_boost_alike(
+        tiny_path, tmp_path, sentence_then_silence):
     card, data = card_mod.load_model_files(tiny_path)
     card = {**card, 'smoothing': {'sigma': 0.0}, 'head_boost': {'gain': [3, 2, 4]}}
     model = load_with_card(card, data, tmp_path)
     assert model.head_boost[1] == head_boost.BAND_S
-    rows = model.features(noise_bursts(8.0, seed=12))
+    rows = model.features(sentence_then_silence)
+    speaking = model.speaking(rows)
+    assert speaking[:len(rows) // 2].any() and not speaking[-45:].any()
     want = model.generate(rows)
     gen = streamer.StreamingGenerator(model, smoothing_mode='none')
     parts = [gen.push(rows[i:i + 5]) for i in range(0, len(rows), 5)] + [gen.flush()]
@@ -172,6 +210,10 @@ def test_the_runtime_and_the_stream_apply_the_cards_head_boost_alike(tiny_path, 
     assert plain.motion_filters() is None
     before = plain.generate(rows)
     assert not np.allclose(before.head_rotation, want.head_rotation, atol=1e-4)
+    # half a second into the silence the head is the network's own again (the speech gate)
+    quiet = np.flatnonzero(speaking)[-1] + 8
+    np.testing.assert_allclose(want.head_rotation[quiet:], before.head_rotation[quiet:],
+                               atol=0.2 * np.abs(before.head_rotation).max())
     np.testing.assert_allclose(before.face, want.face)              # jaw and gaze unchanged
     np.testing.assert_allclose(before.hands, want.hands, atol=1e-6)
     zero = runtime.GestureModel({**card, 'head_boost': {'gain': [0, 0, 0]}}, data, where='0')
@@ -213,18 +255,20 @@ def test_boost_head_match_teacher_gives_the_head_the_teachers_spread(
     assert again['gain'] == pytest.approx(entry['gain'], abs=2e-3)
 
 
-def test_boost_head_match_clips_aims_at_the_clips_tracked_heads(tiny_path, tmp_path, capsys):
+def test_boost_head_match_clips_aims_at_the_clips_tracked_heads(
+        tiny_path, tmp_path, capsys, sentence_then_silence):
     """A video-trained model matches its held-out clips' heads, where their face was tracked."""
     from gesture_node.data import clips
     folder = tmp_path / 'clips'
     folder.mkdir()
-    audio = noise_bursts(8.0, seed=13)
+    audio = sentence_then_silence
     model = runtime.GestureModel.load(tiny_path)
-    own = model.generate(model.features(audio)).head_rotation.astype(np.float64)
+    rows = model.features(audio)
+    own = model.generate(rows).head_rotation.astype(np.float64)
     n = len(own)
     seq = skeleton.rest_sequence(n)
-    seq.head_rotation = (own + 0.5 * head_boost.HeadBoost(np.zeros(3)).band(own)).astype(
-        np.float32)                                      # a head the boost can reach
+    term = head_boost.HeadBoost(np.zeros(3)).term(own, model.speaking(rows)[:n])
+    seq.head_rotation = (own + 0.5 * term).astype(np.float32)     # a head the boost can reach
     face = np.ones(n, np.float32)
     face[: n // 4] = 0.0                                 # the first quarter: face lost
     seq.head_rotation[: n // 4] = 1.0                    # garbage where it was not tracked

@@ -356,12 +356,21 @@ def test_sim_head_and_antennas_move_with_speech_and_rest_in_the_pause(sim_sessio
     assert head[speaking].std(axis=0).max() > 0.1 * DEG
     assert np.abs(antennas[speaking]).mean() > 0.1
     assert np.ptp(antennas[speaking], axis=0).min() > 0.1
-    # In the pause, at rest within 0.5 s: head centred and upright, antennas level.
-    assert np.abs(head[resting]).max() < 1.0 * DEG
+    # In the pause the node sends rest within 0.5 s: head centred and upright, antennas level.
+    sent = np.array([[t[1], *t[2]] for t in record['targets']])
+    sent_time = sent[:, 0] - t0
+    quiet = (sent_time >= pause[0] + 0.5) & (sent_time < pause[0] + 1.5)
+    head_axes = [1 + rm.AXES.index(a) for a in ('roll', 'pitch', 'yaw_rel')]
+    antenna_axes = [1 + rm.AXES.index(a) for a in ('left_antenna', 'right_antenna')]
+    assert quiet.sum() > 15 and np.abs(sent[quiet][:, head_axes]).max() < 1.0 * DEG
+    assert np.abs(sent[quiet][:, antenna_axes]).max() < 0.02
+    # The robot is there: the antennas at once, the head (in the simulation its Stewart platform
+    # takes about half a second to settle from a turn of a few degrees) within 1 s.
     assert np.abs(antennas[resting]).max() < 0.02
+    settled = window(pause[0] + 1.0, pause[0] + 1.5)
+    assert settled.sum() > 10 and np.abs(head[settled]).max() < 1.0 * DEG
     # The robot follows the targets it is sent (measured on a quiet machine: the simulated
     # antennas within 0.06 s, the head, whose Stewart platform motors are slower, 0.18 s).
-    sent = np.array([[t[1], *t[2]] for t in record['targets']])
     moving = window(speech[0][0], speech[1][1])
     state_t = times[moving] + 0.1 + t0
 

@@ -60,6 +60,13 @@ class FrontEnd:
             return None
         return live_prosody.config() if self.live_prosody else prosody_features.config()
 
+    @property
+    def speech_column(self):
+        """Return the column of the prosody channels' speech flag (1 while speaking), or None."""
+        if not self.prosody:
+            return None
+        return features.FEATURE_DIM + prosody_features.CHANNELS.index('speech')
+
     def __eq__(self, other):
         return (isinstance(other, FrontEnd) and (self.deltas, self.prosody)
                 == (other.deltas, other.prosody))

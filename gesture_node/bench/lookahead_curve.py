@@ -103,7 +103,8 @@ def _unsmoothed_body(model, rows):
     filters = model.motion_filters()
     if filters is None or not len(body):
         return body
-    return filters.push_parts(body, hands)[0]
+    speaking = model.speaking(rows)
+    return filters.push_parts(body, hands, None if speaking is None else speaking[:len(body)])[0]
 
 
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):

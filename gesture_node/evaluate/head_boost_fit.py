@@ -22,7 +22,8 @@ speech, never a test set) this module runs the model (without any head boost it 
 motion teacher (:func:`gesture_node.evaluate.speech_eval.teacher_motion`, the default style and
 energy) on the same audio and chooses, per axis, the gain at which the head's spread (the
 standard deviation of each rotation component, pooled over the speech) is the teacher's. That
-spread is var(r + g b) = var r + 2 g cov(r, b) + g^2 var b, so each axis is solved in closed form;
+spread is var(r + g b) = var r + 2 g cov(r, b) + g^2 var b (b the band, gated by the speech
+flag where the model reads one), so each axis is solved in closed form;
 an axis already as spread as the teacher's gets 0. A model trained on video matches its own
 held-out clips instead (``--match-clips FOLDER``: the spread of the clips' head rotation where
 the face was tracked). ``--gain R P Y`` records gains directly.
@@ -116,9 +117,12 @@ def _match(model, material, band_s, log, target_name, whose):
         f'{whose} head')
     heads, bands = [], []
     for _, audio, _ in material:
-        head = np.asarray(model.generate(model.features(audio)).head_rotation, np.float64)
+        rows = model.features(audio)
+        head = np.asarray(model.generate(rows).head_rotation, np.float64)
+        speaking = model.speaking(rows)
         heads.append(head)
-        bands.append(head_boost.HeadBoost(np.zeros(3), band_s).band(head))
+        bands.append(head_boost.HeadBoost(np.zeros(3), band_s).term(
+            head, None if speaking is None else speaking[:len(head)]))
     head, band = np.concatenate(heads), np.concatenate(bands)
     target = np.concatenate([t for _, _, t in material]).astype(np.float64).std(axis=0)
     gain = solve_gain(head, band, target)

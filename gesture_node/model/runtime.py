@@ -259,6 +259,13 @@ class GestureModel:
             return centered_rows
         return self.features(audio_16k)[:len(centered_rows)]
 
+    def speaking(self, rows):
+        """Return the (T,) speech flags of raw feature rows (their prosody channel), or None."""
+        column = self.front_end.speech_column
+        if column is None:
+            return None
+        return np.asarray(rows)[:, column] > 0.5
+
     def streaming_features(self):
         """Return a fresh :class:`gesture_node.audio.front_end.StreamingFrontEnd` for it."""
         return self.front_end.streaming()
@@ -465,7 +472,9 @@ class GestureModel:
         body, hands = smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma)
         filters = self.motion_filters()
         if filters is not None and len(body):
-            body, hands = filters.push_parts(body, hands)
+            speaking = self.speaking(mfcc)
+            body, hands = filters.push_parts(
+                body, hands, None if speaking is None else speaking[:len(body)])
         seq = frames.GestureSequence.from_decoder_vectors(face, body, hands)
         if on_skeleton:
             seq.body, seq.hands = skeleton.constrain_to_skeleton(seq.body, seq.hands)

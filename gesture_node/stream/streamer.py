@@ -134,6 +134,7 @@ class StreamingGenerator:
             self._smoother = None
             self.smoothing_delay = 0
         self._filters = model.motion_filters()       # the card's, after the smoothing
+        self._flags = deque()        # speech flags of the rows not yet emitted (prosody models)
         self._faces = deque()        # raw face rows waiting for their smoothed motion
         self.hop_seconds = []        # wall time of every network run
 
@@ -147,6 +148,9 @@ class StreamingGenerator:
         if not np.all(np.isfinite(rows)):
             raise GestureError('streaming generator: NaN or inf in the audio features')
         if len(rows):
+            flags = self.model.speaking(rows) if self._filters is not None else None
+            if flags is not None:
+                self._flags.extend(flags.tolist())
             if not self.model.windowed:
                 rows = self.model.input_normalizer.apply(rows).astype(np.float32)
             self._buffer = np.concatenate([self._buffer, rows])
@@ -229,7 +233,11 @@ class StreamingGenerator:
         """Apply the model card's motion filters (none: the frames as they are)."""
         if self._filters is None or not len(out):
             return out
-        return StreamedFrames(out.start, out.face, *self._filters.push_parts(out.body, out.hands))
+        speaking = None
+        if self._flags:
+            speaking = np.array([self._flags.popleft() for _ in range(len(out))], bool)
+        return StreamedFrames(out.start, out.face,
+                              *self._filters.push_parts(out.body, out.hands, speaking))
 
     def _trim(self):
         """Drop features no future window needs (keeps the buffer bounded)."""
