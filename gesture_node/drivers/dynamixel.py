@@ -32,10 +32,6 @@ Joint angles are radians in the robot's joint frame; the servo angle is
 """
 
 import copy
-import math
-import os
-import termios
-import threading
 import time
 
 from dynamixel_sdk import BROADCAST_ID
@@ -61,15 +57,14 @@ from gesture_node.drivers.dynamixel_table import ALERT_BIT
 from gesture_node.drivers.dynamixel_table import BusState
 from gesture_node.drivers.dynamixel_table import FAST_SYNC_READ_FIRMWARE
 from gesture_node.drivers.dynamixel_table import hardware_error_text
-from gesture_node.drivers.dynamixel_table import JointState
 from gesture_node.drivers.dynamixel_table import MODEL_NAMES
 from gesture_node.drivers.dynamixel_table import MODELS
 from gesture_node.drivers.dynamixel_table import PING_TRIES
 from gesture_node.drivers.dynamixel_table import POSITION_MODES
-from gesture_node.drivers.dynamixel_table import ServoHealth
 from gesture_node.drivers.dynamixel_table import SETUP_LENGTH
 from gesture_node.drivers.dynamixel_table import STATE_LENGTH
 from gesture_node.drivers.dynamixel_table import VELOCITY_UNIT_RAD_S
+from gesture_node.drivers.serial_bus import SerialServoBus
 from gesture_node.errors import GestureError
 
 
@@ -133,17 +128,6 @@ class _BusPort(PortHandler):
         return bytes(self._ahead)
 
 
-def _reason(exc):
-    """One short line for a serial/OS error: 'no such file or directory', 'busy', ..."""
-    text = str(exc)
-    if 'exclusively lock' in text:
-        return 'busy (another program has it open)'
-    errno = exc.errno if isinstance(exc, OSError) else (exc.args or [None])[0]
-    if isinstance(errno, int) and errno > 0:
-        return os.strerror(errno).lower()
-    return text
-
-
 def _s16(data, i):
     return int.from_bytes(bytes(data[i:i + 2]), 'little', signed=True)
 
@@ -156,8 +140,10 @@ def _le(value, size):
     return list((int(value) & ((1 << (8 * size)) - 1)).to_bytes(size, 'little'))
 
 
-class DynamixelBus:
+class DynamixelBus(SerialServoBus):
     """The servos on one serial port: open, torque, goals, state, faults, reconnect."""
+
+    bus_name = 'Dynamixel'
 
     def __init__(self, port, baud_rate, joints, profile_velocity_rad_s=3.0,
                  profile_acceleration_rad_s2=20.0, return_delay_us=0, latency_timer_ms=16.0,
@@ -172,33 +158,18 @@ class DynamixelBus:
         while their torque is off; None leaves it alone): the factory 500 us per servo would
         not fit 13 servos in a 100 Hz cycle.
         """
-        self.port_name = str(port)
-        self.baud_rate = int(baud_rate)
-        self.joints = list(joints)
+        self._init_bus(port, baud_rate, joints, return_delay_us, latency_timer_ms,
+                       probe_interval_s)
         self._check_joints()
         self.profile_velocity = round(profile_velocity_rad_s / VELOCITY_UNIT_RAD_S)
         self.profile_acceleration = round(profile_acceleration_rad_s2 / ACCELERATION_UNIT_RAD_S2)
         if not (0 <= self.profile_velocity <= 32767 and 0 <= self.profile_acceleration <= 32767):
             raise GestureError('profile velocity/acceleration must be >= 0 and within the '
                                'servo range (32767 units)')
-        self.return_delay_us = return_delay_us
-        self.latency_timer_ms = float(latency_timer_ms)
-        self.probe_interval_s = float(probe_interval_s)
-        self.by_name = {j.name: j for j in self.joints}
-        self.health = {j.servo_id: ServoHealth() for j in self.joints}
-        self.states = {j.name: JointState(j.name, j.servo_id) for j in self.joints}
-        self.warnings = []
-        self.clamped = 0
-        self.torque_enabled = False
-        self.status_levels = {}
+        self._index_joints()
         self.firmware = {}            # firmware version by ID (FAST SYNC READ from v45)
         self.fast_sync_read = bool(fast_sync_read)
-        self.port = None
-        self.port_lost = False
         self.ph = PacketHandler(2.0)
-        # Set by a shutdown: a cycle in progress skips its per-servo retries and probes (each
-        # may wait a packet timeout), so the torque-off that waits for it comes at once.
-        self.stopping = threading.Event()
 
     def _check_joints(self):
         if not self.joints:
@@ -223,31 +194,7 @@ class DynamixelBus:
         port = _BusPort(self.port_name, self.latency_timer_ms)
         if port.getCFlagBaud(self.baud_rate) <= 0:
             raise GestureError(f'baud rate {self.baud_rate} is not supported by dynamixel_sdk')
-        port.baudrate = self.baud_rate
-        try:
-            port.setupPort(self.baud_rate)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise GestureError(f'cannot open serial port {self.port_name}: '
-                               f'{_reason(exc)}') from None
-        self.port = port
-        self.port_lost = False
-
-    def _io(self, call, *args):
-        """Run one SDK call; a port that fails becomes a GestureError."""
-        try:
-            return call(self.port, *args)
-        except (serial.SerialException, OSError, termios.error) as exc:
-            self.port.is_using = False
-            self.port_lost = True
-            raise GestureError(f'serial port {self.port_name} lost: {_reason(exc)}') from None
-
-    def _close_port(self):
-        if self.port is not None:
-            try:
-                self.port.closePort()
-            except (serial.SerialException, OSError, AttributeError):
-                pass
-            self.port = None
+        self._setup_port(port)
 
     def _read_byte(self, servo_id, address):
         """
@@ -380,30 +327,7 @@ class DynamixelBus:
             return self.ph.getTxRxResult(result)
         return self.ph.getRxPacketError(error & ~ALERT_BIT) or 'servo refused'
 
-    def close(self):
-        """Turn torque off (best effort) and close the port. Safe to call twice."""
-        if self.port is None:
-            return
-        try:
-            self.torque(False)
-        except GestureError:
-            pass
-        self._close_port()
-
-    def __enter__(self):
-        """Open the bus (connect())."""
-        self.connect()
-        return self
-
-    def __exit__(self, *exc):
-        """Close the bus (torque off)."""
-        self.close()
-
     # -- commands --------------------------------------------------------------------------
-
-    def _require_open(self):
-        if self.port is None:
-            raise GestureError(f'the Dynamixel bus on {self.port_name} is not open')
 
     def torque(self, on):
         """Enable or disable torque on every servo (one SYNC WRITE of address 64)."""
@@ -419,16 +343,7 @@ class DynamixelBus:
         self._require_open()
         group = GroupSyncWrite(self.port, self.ph, ADDR_GOAL_POSITION, 4)
         for name, rad in goals.items():
-            joint = self.by_name.get(name)
-            if joint is None:
-                raise GestureError(f'unknown joint {name!r} for the Dynamixel bus on '
-                                   f'{self.port_name} (joints: {", ".join(self.by_name)})')
-            rad = float(rad)
-            if not math.isfinite(rad):
-                raise GestureError(f'goal for joint {name} is not a finite number: {rad}')
-            if not joint.min_rad <= rad <= joint.max_rad:
-                self.clamped += 1
-                rad = min(max(rad, joint.min_rad), joint.max_rad)
+            joint, rad = self._goal(name, rad)
             group.addParam(joint.servo_id, _le(joint.to_ticks(rad), 4))
         if goals:
             self._check_tx(self._io(lambda _port: group.txPacket()))
@@ -620,25 +535,10 @@ class DynamixelBus:
         self._close_port()
         self._open_port()
         models = self._ping_all()
-        now = time.monotonic()
-        for j in self.joints:
-            answered = j.servo_id in models
-            self.health[j.servo_id].stale = self.states[j.name].stale = not answered
-            self.health[j.servo_id].last_probe = now
-            if not answered:
-                self.health[j.servo_id].last_error = 'no reply after reconnect'
-        live = [j.servo_id for j in self.joints if j.servo_id in models]
+        live = [j.servo_id for j in self._mark_answered(models)]
         if live:
             self._restore(live)
         return sorted(models)
 
-    def diagnostics(self):
-        """Per-joint health as plain values, for /diagnostics."""
-        out = {}
-        for j in self.joints:
-            h = self.health[j.servo_id]
-            out[j.name] = {'id': j.servo_id, 'stale': h.stale, 'missed': h.missed,
-                           'timeouts': h.timeouts, 'corrupt': h.corrupt,
-                           'hardware_error': hardware_error_text(h.hardware_error)
-                           if h.hardware_error else '', 'last_error': h.last_error}
-        return out
+    def _hardware_error_text(self, bits):
+        return hardware_error_text(bits)

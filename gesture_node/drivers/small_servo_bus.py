@@ -38,21 +38,15 @@ rad_per_tick, center the middle of the model's range.
 """
 
 import copy
-import math
-import termios
-import threading
 import time
 
 import dynamixel_sdk
 import scservo_sdk
-import serial
 
 from gesture_node.drivers.dynamixel import _BusPort
-from gesture_node.drivers.dynamixel import _reason
 from gesture_node.drivers.dynamixel_table import BusState
-from gesture_node.drivers.dynamixel_table import JointState
 from gesture_node.drivers.dynamixel_table import PING_TRIES
-from gesture_node.drivers.dynamixel_table import ServoHealth
+from gesture_node.drivers.serial_bus import SerialServoBus
 from gesture_node.errors import GestureError
 from gesture_node.robot.servo_models import error_text
 from gesture_node.robot.servo_models import FEETECH
@@ -89,7 +83,7 @@ class _FeetechPort(_BusPort):
         return scservo_sdk.PortHandler.getCFlagBaud(self, baudrate)
 
 
-class SmallServoBus:
+class SmallServoBus(SerialServoBus):
     """The servos of one family on one serial port: open, torque, goals, state, reconnect."""
 
     family = None               # servo_models.Family
@@ -105,30 +99,22 @@ class SmallServoBus:
         errors. ``return_delay_us`` is written to servos whose Return Delay Time differs (None
         leaves it alone).
         """
-        self.port_name = str(port)
-        self.baud_rate = int(baud_rate)
-        self.joints = list(joints)
+        self._init_bus(port, baud_rate, joints, return_delay_us, latency_timer_ms,
+                       probe_interval_s)
         self.source = source
         self.profile_velocity = float(profile_velocity_rad_s)
         self.profile_acceleration = float(profile_acceleration_rad_s2)
-        self.return_delay_us = return_delay_us
-        self.latency_timer_ms = float(latency_timer_ms)
-        self.probe_interval_s = float(probe_interval_s)
         self._check_joints()
-        self.by_name = {j.name: j for j in self.joints}
-        self.health = {j.servo_id: ServoHealth() for j in self.joints}
-        self.states = {j.name: JointState(j.name, j.servo_id) for j in self.joints}
-        self.warnings = []
-        self.clamped = 0
-        self.torque_enabled = False
-        self.status_levels = {}
+        self._index_joints()
         self.speed_units = {}           # Feetech: rad/s per speed unit (Phase bit 2)
-        self.port = None
-        self.port_lost = False
-        self.stopping = threading.Event()
         self.ph = self._packet_handler()
         sdk = dynamixel_sdk if self.family is PROTOCOL1 else scservo_sdk
         self.ok, self.timeout = sdk.COMM_SUCCESS, sdk.COMM_RX_TIMEOUT
+
+    @property
+    def bus_name(self):
+        """Return the family's name, for messages ('the Protocol 1.0 bus on ...')."""
+        return self.family.name
 
     def _packet_handler(self):
         raise NotImplementedError
@@ -173,32 +159,7 @@ class SmallServoBus:
     # -- port ------------------------------------------------------------------------------
 
     def _open_port(self):
-        port = self.port_class(self.port_name, self.latency_timer_ms)
-        port.baudrate = self.baud_rate
-        try:
-            port.setupPort(self.baud_rate)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise GestureError(f'cannot open serial port {self.port_name}: '
-                               f'{_reason(exc)}') from None
-        self.port = port
-        self.port_lost = False
-
-    def _io(self, call, *args):
-        """Run one SDK call; a port that fails becomes a GestureError."""
-        try:
-            return call(self.port, *args)
-        except (serial.SerialException, OSError, termios.error) as exc:
-            self.port.is_using = False
-            self.port_lost = True
-            raise GestureError(f'serial port {self.port_name} lost: {_reason(exc)}') from None
-
-    def _close_port(self):
-        if self.port is not None:
-            try:
-                self.port.closePort()
-            except (serial.SerialException, OSError, AttributeError):
-                pass
-            self.port = None
+        self._setup_port(self.port_class(self.port_name, self.latency_timer_ms))
 
     def _drain(self):
         """After a failed read, wait until the bus is quiet (3 ms), then drop what arrived."""
@@ -328,30 +289,7 @@ class SmallServoBus:
     def _write_profile(self, joints):
         raise NotImplementedError
 
-    def close(self):
-        """Turn torque off (best effort) and close the port. Safe to call twice."""
-        if self.port is None:
-            return
-        try:
-            self.torque(False)
-        except GestureError:
-            pass
-        self._close_port()
-
-    def __enter__(self):
-        """Open the bus (connect())."""
-        self.connect()
-        return self
-
-    def __exit__(self, *exc):
-        """Close the bus (torque off)."""
-        self.close()
-
     # -- commands --------------------------------------------------------------------------
-
-    def _require_open(self):
-        if self.port is None:
-            raise GestureError(f'the {self.family.name} bus on {self.port_name} is not open')
 
     def torque(self, on):
         """Enable or disable torque on every servo (one SYNC WRITE)."""
@@ -368,16 +306,7 @@ class SmallServoBus:
         self._require_open()
         items = {}
         for name, rad in goals.items():
-            joint = self.by_name.get(name)
-            if joint is None:
-                raise GestureError(f'unknown joint {name!r} for the bus on {self.port_name} '
-                                   f'(joints: {", ".join(self.by_name)})')
-            rad = float(rad)
-            if not math.isfinite(rad):
-                raise GestureError(f'goal for joint {name} is not a finite number: {rad}')
-            if not joint.min_rad <= rad <= joint.max_rad:
-                self.clamped += 1
-                rad = min(max(rad, joint.min_rad), joint.max_rad)
+            joint, rad = self._goal(name, rad)
             items[joint.servo_id] = self._goal_bytes(joint, joint.to_ticks(rad))
         address, _ = self.family.addresses['goal_position']
         self._sync_write(address, 2, items)
@@ -481,28 +410,13 @@ class SmallServoBus:
         self._close_port()
         self._open_port()
         answered = self._ping_all()
-        now = time.monotonic()
-        for j in self.joints:
-            ok = j.servo_id in answered
-            self.health[j.servo_id].stale = self.states[j.name].stale = not ok
-            self.health[j.servo_id].last_probe = now
-            if not ok:
-                self.health[j.servo_id].last_error = 'no reply after reconnect'
-        live = [j for j in self.joints if j.servo_id in answered]
+        live = self._mark_answered(answered)
         if live:
             self._restore(live)
         return sorted(answered)
 
-    def diagnostics(self):
-        """Per-joint health as plain values, for /diagnostics."""
-        out = {}
-        for j in self.joints:
-            h = self.health[j.servo_id]
-            out[j.name] = {'id': j.servo_id, 'stale': h.stale, 'missed': h.missed,
-                           'timeouts': h.timeouts, 'corrupt': h.corrupt,
-                           'hardware_error': error_text(self.family.name, h.hardware_error)
-                           if h.hardware_error else '', 'last_error': h.last_error}
-        return out
+    def _hardware_error_text(self, bits):
+        return error_text(self.family.name, bits)
 
     # -- timing ----------------------------------------------------------------------------
 
