@@ -15,7 +15,7 @@
 """
 The speaker-disjoint sets of the shared real speech (issue #28): train, validation, test.
 
-    .venv/bin/python tools/speech_sets.py [--real ../shared/data/speech/real] [-o out/speech]
+    .venv/bin/python tools/speech_sets.py [--real DIR] [--lj DIR] [-o out/speech]
 
 writes one folder of symbolic links per set (``gesture synth-corpus --real-speech`` and
 ``gesture evaluate --speech`` take folders), the narrow-band noisy copies of the validation
@@ -30,6 +30,8 @@ The audio stays in the shared folder; nothing here is committed but this rule:
 * Read speech: LibriSpeech speakers are dealt by a seeded shuffle of their ids: 24 to
   ``test_read`` and 24 to ``val_read``, the rest train; CMU ARCTIC axb and VCTK p240 are test
   voices, ARCTIC aew and VCTK p260 validation voices. LibriVox, Common Voice and AISHELL train.
+* LJ Speech (one reader, ``../shared/data/speech/lj``, 40 files): the first 30 by name are
+  ``lj_train`` (the corpus performs them beside ``train``), the last 10 ``lj_val``.
 
 A speaker is in one set only: the manifest's ``speaker`` column decides. A file the package's
 loader cannot decode in full (one Common Voice mp3 is truncated) is left out and listed.
@@ -45,6 +47,8 @@ import zlib
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 REAL = REPO.parent / 'shared' / 'data' / 'speech' / 'real'
+LJ = REPO.parent / 'shared' / 'data' / 'speech' / 'lj'
+LJ_TRAIN = 30               # the first 30 LJ Speech files by name train, the rest validate
 SEED = 28
 TEST_AMI = ('ami/ami_dev00.wav', 'ami/ami_dev01.wav')
 VAL_AMI = ('ami/ami_trn04.wav', 'ami/ami_trn05.wav', 'ami/ami_trn07.wav', 'ami/ami_trn08.wav')
@@ -77,6 +81,14 @@ def assign(rows, seed=SEED):
     return out
 
 
+def lj_sets(folder):
+    """Return {'lj_train': [...], 'lj_val': [...]}: the LJ Speech WAV names of ``folder``."""
+    if not folder.is_dir():
+        return {}
+    names = sorted(f.name for f in folder.iterdir() if f.suffix.lower() == '.wav')
+    return {'lj_train': names[:LJ_TRAIN], 'lj_val': names[LJ_TRAIN:]}
+
+
 def phone_copy(source, target):
     """Write ``source`` as narrow-band noisy speech (PHONE) to ``target`` (8 kHz WAV)."""
     import numpy as np
@@ -106,6 +118,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--real', default=str(REAL), help='the shared real speech folder')
     parser.add_argument('-o', '--output', default=str(REPO / 'out' / 'speech'))
+    parser.add_argument('--lj', default=str(LJ), help='the shared LJ Speech folder')
     parser.add_argument('--no-phone', action='store_true', help='no narrow-band copies')
     args = parser.parse_args(argv)
     real = pathlib.Path(args.real).resolve()
@@ -114,6 +127,8 @@ def main(argv=None):
     sets = assign(rows)
     out = pathlib.Path(args.output)
     summary = {name: {'files': [], 'seconds': 0.0, 'speakers': set()} for name in SETS}
+    import soundfile
+
     from gesture_node.audio import io as audio_io
     from gesture_node.errors import GestureError
     left_out = {}
@@ -140,6 +155,17 @@ def main(argv=None):
             phone = out / f'{name}_phone'
             phone.mkdir(parents=True, exist_ok=True)
             phone_copy(str(real / r['file']), str(phone / (link.stem + '.wav')))
+    lj = pathlib.Path(args.lj).resolve()
+    for name, files in lj_sets(lj).items():
+        folder = out / name
+        folder.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            link = folder / f
+            if link.is_symlink() or link.exists():
+                link.unlink()
+            link.symlink_to(lj / f)
+        summary[name] = {'files': [f'lj/{f}' for f in files], 'speakers': {'LJ Speech'},
+                         'seconds': sum(soundfile.info(str(lj / f)).duration for f in files)}
     report = {'rule': __doc__.strip().split('\n\n', 2)[2], 'seed': SEED, 'phone': PHONE,
               'left_out': left_out,
               'sets': {k: {'files': sorted(v['files']), 'seconds': round(v['seconds'], 2),
