@@ -42,6 +42,7 @@ from gesture_node.data.synth import speech
 from gesture_node.data.synth import texts
 from gesture_node.data.synth import visemes
 from gesture_node.errors import GestureError
+from gesture_node.evaluate import metrics
 
 pytestmark = pytest.mark.skipif(shutil.which('espeak-ng') is None,
                                 reason='espeak-ng is not installed (apt install espeak-ng)')
@@ -249,11 +250,17 @@ def test_energy_scales_the_teachers_motion_and_keeps_its_beats(loaded):
     gains = [motion.energy_gains(e) for e in (0.0, 0.5, 1.0, 1.5, 2.0)]
     for a, b in zip(gains, gains[1:]):
         assert a.amplitude < b.amplitude and a.hold < b.hold and a.head < b.head
-        assert a.gap > b.gap and a.min_phrase_s >= b.min_phrase_s
+        assert a.gap >= b.gap and a.min_phrase_s >= b.min_phrase_s and a.swell <= b.swell
+    assert gains[0].gap > gains[2].gap == gains[4].gap          # above 1 the beats keep their gap
+    assert gains[2].swell == 0.0 < gains[3].swell < gains[4].swell    # ... and the arms swell
     performances = [motion.perform(audio, rate, n, motion.STYLES['right_handed'], 1.0,
                                    np.random.default_rng(7), energy=g.energy) for g in gains]
     speeds = [_arm_speed(p.sequence) for p in performances]
     assert all(a < b for a, b in zip(speeds, speeds[1:])), speeds
+    spread = [metrics.l1_diversity(metrics.keypoints(p.sequence)) for p in performances]
+    assert all(a < b for a, b in zip(spread, spread[1:])), spread
+    # above 1 the motion grows larger more than faster (a person's motion is larger and slower)
+    assert spread[4] / spread[2] > speeds[4] / speeds[2], (spread, speeds)
     emphatic = {round(n.onset, 4) for n in prosody.analyse(audio, rate).emphatic}
     onsets = [{round(b[0], 4) for b in p.beats} for p in performances]
     for fewer, more in zip(onsets, onsets[1:]):
@@ -536,3 +543,10 @@ def test_the_telephone_line_is_narrow_band():
     spectrum = np.abs(np.fft.rfft(line))                  # 1 Hz bins
     assert spectrum[4500:].mean() < 0.01 * spectrum[800:3000].mean()
     assert spectrum[:150].mean() < 0.1 * spectrum[800:3000].mean()
+
+
+def test_the_cards_energy_meaning_names_the_teachers_swell():
+    meaning = motion.rules()['energy']
+    assert ' / '.join(f'{v:g}' for v in motion.SWELL_DEG) in meaning
+    assert motion.energy_gains(2.0).amplitude == pytest.approx(0.3 + 0.85 + 0.25)
+    assert '+ 0.25 per unit' in meaning and '(1.6 - 0.6 e) up to 1' in meaning

@@ -87,11 +87,14 @@ MAX_EMPHASIS_GAIN = 5.0         # a card's stroke emphasis (smoothing.StrokeEmph
 ENERGY_RANGE = (0.0, 2.0)       # the teacher's (gesture_node.data.synth.motion.ENERGY_RANGE)
 DEFAULT_ENERGY = 1.0
 PREFERRED_DEFAULT_STYLE = 'right_handed'     # the style of the evaluation's teacher row
-ENERGY_MEANING = ('how much the teacher moves, 0..2 (1 = default): stroke amplitude x (0.3 + '
-                  '0.85 e), hold height x (0.7 + 0.3 e), drift x (0.4 + 0.6 e), gap between '
-                  'beats x (1.6 - 0.6 e), the hands leave rest for phrases of at least '
-                  'max(0, 1.2 - 0.8 e) s, head motion x (0.6 + 0.4 e); the syllables that beat '
-                  'are the same at every energy')
+ENERGY_MEANING = ('how much the teacher moves, 0..2 (1 = default; '
+                  'gesture_node.data.synth.motion.energy_gains): stroke amplitude x (0.3 + '
+                  '0.85 e) up to 1, then + 0.25 per unit; hold height x (0.7 + 0.3 e); drift '
+                  'x (0.4 + 0.6 e); gap between beats x (1.6 - 0.6 e) up to 1, then the '
+                  'same; the hands leave rest for phrases of at least max(0, 1.2 - 0.8 e) s; '
+                  'above 1 the arms swell with the slow loudness (flexion / abduction / '
+                  'elbow 16 / 12 / 24 deg per std, x (e - 1)); head motion x (0.6 + 0.4 e); '
+                  'the syllables that beat are the same at every energy')
 
 
 def frame_layout():

@@ -39,11 +39,16 @@ speech's own timing. All numbers below are module constants and go into dataset.
   lower. While speaking the hold drifts (smoothed noise of ``DRIFT_DEG`` over
   ``DRIFT_SIGMA_S``), slow enough that its pauses do not blur the rhythm.
 * Energy (0..2, 1 the default; :func:`energy_gains`): one knob of how much the speaker moves,
-  on top of the style. It scales the stroke amplitude (0.3x at 0, 2x at 2), the hold's
-  height and the drift, shortens the gap between beats (1.6x the style's at 0, 0.4x at 2),
-  sets how long a phrase must be before the hands leave rest for it (1.2 s at 0, 0.4 s at 1,
-  any phrase at 2) and scales the head's motion (0.6x .. 1.4x). Which syllables beat stays a
-  function of the audio: energy changes how much and how often, never when.
+  on top of the style. Up to 1 it scales the stroke amplitude (0.3x at 0, 1.15x at 1), the
+  hold's height and the drift, shortens the gap between beats (1.6x the style's at 0, 1x at
+  1) and the phrase the hands leave rest for (1.2 s at 0, 0.4 s at 1). Above 1 the motion
+  grows larger rather than faster, as a person's does (the BEAT2 speaker moves twice the
+  teacher's distance from his mean pose per unit of arm speed): the hands *swell* with the
+  phrase's slow loudness (``SWELL_DEG`` per standard deviation of the loudness smoothed over
+  ``SWELL_SIGMA_S``, x (e - 1)), hold higher, strokes grow a little (1.4x at 2) and the gap
+  between beats stays; any phrase moves the hands at 1.5. The head's motion scales 0.6x ..
+  1.4x. Which syllables beat stays a function of the audio: energy changes how much and how
+  often, never when.
 * Beats: on emphatic syllables (prosody's emphasis: loudness and length, not pitch, which the
   model's MFCC input hardly carries), each at least ``min_gap`` after the last, in Kendon's
   phases (:func:`beat_keyframes`): preparation, stroke onto an apex just before the syllable's
@@ -74,6 +79,7 @@ from scipy.spatial.transform import Rotation
 from gesture_node import frames, skeleton
 from gesture_node.audio import prosody
 from gesture_node.data.synth import visemes
+from gesture_node.model import card
 
 PREPARE_S = 0.4           # activation rises over this before speech
 RELEASE_S = 0.45          # ... and falls to rest over this after speech
@@ -92,6 +98,9 @@ ABDUCT_BEAT = 0.8          # shoulder abduction on the lift, x FLEX_DEG
 WRIST_DEG = 35.0           # wrist: flexion on the stroke at amplitude 1
 DRIFT_DEG = (5.0, 4.0, 8.0, 10.0)  # hold drift while speaking: flex, abduct, elbow, supinate
 DRIFT_SIGMA_S = 1.2        # Gaussian smoothing of the drift (slow wandering of the hands)
+SWELL_DEG = (16.0, 12.0, 24.0)  # energy > 1: flex, abduct, elbow per std of the slow loudness
+SWELL_SIGMA_S = 1.2        # Gaussian smoothing of the loudness (dB) the swell follows
+SWELL_CLIP = 2.5           # ... in standard deviations over the speech, at most
 HOLD_FLEX_DEG = (20.0, 40.0)    # shoulder flexion of the hold at level 1
 HOLD_ELBOW_DEG = (70.0, 100.0)  # elbow flexion of the hold at level 1 (forearm ~ horizontal)
 ELBOW_MAX_DEG = 145.0           # anatomical limits the angles are softly clipped to
@@ -147,22 +156,27 @@ class EnergyGains:
     gap: float            # the style's min_gap x
     min_phrase_s: float   # phrases shorter than this keep the hands at rest
     head: float           # head motion x
+    swell: float = 0.0    # the hands follow the slow loudness, x SWELL_DEG (energy > 1)
 
 
 def energy_gains(energy=DEFAULT_ENERGY):
     """
-    Return the gains of an energy level (0..2; 1 = the default teacher), linear in energy.
+    Return the gains of an energy level (0..2; 1 = the default teacher), piecewise linear.
 
-    Every gain grows with energy (the gap and the shortest phrase shrink), so more energy means
-    larger, faster and more frequent strokes, hands that leave rest for shorter phrases and a
-    livelier head: motion grows monotonically while the syllables that beat stay the same.
+    Up to 1 every gain grows with energy (the gap and the shortest phrase shrink): larger,
+    faster and more frequent strokes, hands that leave rest for shorter phrases. Above 1 the
+    strokes grow a little and the gap stays, while the hands swell with the slow loudness and
+    hold higher: the motion grows larger, its speed only a little (on BEAT2 audio the
+    teacher's arm speed 0.833 -> 0.907 m/s, its L1div 0.064 -> 0.106 from 1 to 2). Motion
+    grows monotonically, the head livens, and the syllables that beat stay the same.
     """
     e = float(energy)
     if not ENERGY_RANGE[0] <= e <= ENERGY_RANGE[1]:
         raise ValueError(f'energy must be in [{ENERGY_RANGE[0]:g}, {ENERGY_RANGE[1]:g}], not {e}')
-    return EnergyGains(e, amplitude=0.3 + 0.85 * e, hold=0.7 + 0.3 * e, drift=0.4 + 0.6 * e,
-                       gap=1.6 - 0.6 * e, min_phrase_s=max(0.0, 1.2 - 0.8 * e),
-                       head=0.6 + 0.4 * e)
+    low, high = min(e, 1.0), max(e - 1.0, 0.0)
+    return EnergyGains(e, amplitude=0.3 + 0.85 * low + 0.25 * high, hold=0.7 + 0.3 * e,
+                       drift=0.4 + 0.6 * e, gap=1.6 - 0.6 * low,
+                       min_phrase_s=max(0.0, 1.2 - 0.8 * e), head=0.6 + 0.4 * e, swell=high)
 
 
 def rules():
@@ -191,9 +205,7 @@ def rules():
                          f'elbow flexion {HOLD_ELBOW_DEG} deg x the style level (idle hand of '
                          f'one-handed styles lower); elbow <= {ELBOW_MAX_DEG} deg, flexion <= '
                          f'{FLEX_MAX_DEG} deg (soft)',
-        'energy': 'energy 0..2 (1 = default): stroke amplitude x (0.3 + 0.85 e), hold level x '
-                  '(0.7 + 0.3 e), drift x (0.4 + 0.6 e), beat gap x (1.6 - 0.6 e), hands leave '
-                  'rest for phrases of at least max(0, 1.2 - 0.8 e) s, head x (0.6 + 0.4 e)',
+        'energy': card.ENERGY_MEANING,
         'head': f'on every beat a nod of {BEAT_NOD_DEG} deg onto the apex with a turn of '
                 f'{BEAT_TURN_DEG} deg and a tilt of {BEAT_TILT_DEG} deg towards the beating hand; '
                 f'nods of {NOD_DEG} deg x strength on pitch accents (f0 local maxima > '
@@ -263,6 +275,7 @@ def perform(audio, rate, n_frames, style, body_scale, rng, phonemes=None, fps=fr
         speaking |= (t >= a) & (t < b)
     reference = np.percentile(rms[speaking], 95) if speaking.any() else max(rms.max(), 1e-9)
     loud = np.clip(rms / max(reference, 1e-9), 0.0, 1.0)
+    swell = slow_loudness(rms, speaking, fps) if gains.swell else None
 
     phrase_h = np.array([_activation(t, a, b) for a, b in intervals]).reshape(-1, n_frames)
     h = phrase_h.max(axis=0) if intervals else np.zeros(n_frames)
@@ -283,7 +296,7 @@ def perform(audio, rate, n_frames, style, body_scale, rng, phonemes=None, fps=fr
     phrase_loud = np.array([float(np.clip((loud[(t >= a) & (t < b)].mean() - 0.3) / 0.5, 0, 1))
                             if np.any((t >= a) & (t < b)) else 0.5 for a, b in intervals])
     arms = {side: _arm_angles(side, t, arm_h, per_phrase, intervals, arm_beats, onsets, style,
-                              rng, gains, phrase_loud)
+                              rng, gains, phrase_loud, swell)
             for side in SIDES}
     head = _head_angles(t, h, per_phrase, intervals, heard.accents, beats, style, rng, gains)
     torso = _torso_angles(t, h, rng)
@@ -428,14 +441,29 @@ def _soft_limit(x, limit):
     return np.where(x > knee, knee + (limit - knee) * np.tanh(over / (limit - knee)), x)
 
 
+def slow_loudness(rms, speaking, fps=frames.FPS):
+    """
+    Return the (T,) loudness (dB) smoothed over ``SWELL_SIGMA_S`` in standard deviations.
+
+    Mean and deviation are those over the ``speaking`` frames; clipped to +-``SWELL_CLIP``;
+    zeros where nobody speaks at all. A student can hear it: it is the audio's own level.
+    """
+    level = gaussian_filter1d(20.0 * np.log10(np.maximum(rms, 1e-6)), SWELL_SIGMA_S * fps)
+    if not np.any(speaking):
+        return np.zeros(len(rms))
+    spread = max(float(level[speaking].std()), 1e-6)
+    return np.clip((level - level[speaking].mean()) / spread, -SWELL_CLIP, SWELL_CLIP)
+
+
 def _arm_angles(side, t, h, per_phrase, intervals, beats, onsets, style, rng, gains=None,
-                phrase_loud=None):
+                phrase_loud=None, swell=None):
     """
     Return dict of (T,) joint angles (rad) of one arm: flex, abduct, twist, elbow, ...
 
     ``h``: the arms' activation (0 at rest; phrases too short for the energy are left out);
     ``phrase_loud``: each phrase's loudness in [0, 1]: louder phrases hold higher (half of
-    the hold's level, the other half is drawn).
+    the hold's level, the other half is drawn); ``swell``: the (T,) slow loudness
+    (:func:`slow_loudness`) the arms lift with at energies above 1, or None.
     """
     if phrase_loud is None:
         phrase_loud = np.full(len(intervals), 0.5)
@@ -459,11 +487,16 @@ def _arm_angles(side, t, h, per_phrase, intervals, beats, onsets, style, rng, ga
     gate = h
     drift = (gains.drift * relative * h[:, None] * np.radians(DRIFT_DEG)
              * _slow_noise(len(t), 4, rng))
-    flex = hold[:, 0] + drift[:, 0] + gate * np.radians(FLEX_DEG * (up - 0.7 * down))
-    elbow = hold[:, 3] + drift[:, 2] + gate * np.radians(PREPARE_DEG * up - STROKE_DEG * down)
+    lift = np.zeros((len(t), 3))
+    if swell is not None:
+        lift = (gains.swell * h * swell)[:, None] * np.radians(SWELL_DEG)
+    flex = hold[:, 0] + drift[:, 0] + lift[:, 0] + gate * np.radians(FLEX_DEG * (up - 0.7 * down))
+    elbow = (hold[:, 3] + drift[:, 2] + lift[:, 2]
+             + gate * np.radians(PREPARE_DEG * up - STROKE_DEG * down))
     return {
         'flex': _soft_limit(flex, np.radians(FLEX_MAX_DEG)),
-        'abduct': hold[:, 1] + drift[:, 1] + gate * np.radians(ABDUCT_BEAT * FLEX_DEG * up),
+        'abduct': (hold[:, 1] + drift[:, 1] + lift[:, 1]
+                   + gate * np.radians(ABDUCT_BEAT * FLEX_DEG * up)),
         'twist': hold[:, 2],
         'elbow': _soft_limit(elbow, np.radians(ELBOW_MAX_DEG)),
         'supinate': hold[:, 4] + drift[:, 3],
