@@ -100,11 +100,7 @@ def _speech_keys(sequences, clips):
 def _unsmoothed_body(model, rows):
     """Return the model's exact body rows before smoothing (after its motion filters, if any)."""
     _, body, hands = model.run_features(rows)
-    filters = model.motion_filters()
-    if filters is None or not len(body):
-        return body
-    speaking = model.speaking(rows)
-    return filters.push_parts(body, hands, None if speaking is None else speaking[:len(body)])[0]
+    return model.filter_motion(rows, body, hands)[0]
 
 
 def curve_rows(model, clips, lookaheads=LOOKAHEADS):

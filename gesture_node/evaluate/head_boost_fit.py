@@ -119,10 +119,9 @@ def _match(model, material, band_s, log, target_name, whose):
     for _, audio, _ in material:
         rows = model.features(audio)
         head = np.asarray(model.generate(rows).head_rotation, np.float64)
-        speaking = model.speaking(rows)
         heads.append(head)
         bands.append(head_boost.HeadBoost(np.zeros(3), band_s).term(
-            head, None if speaking is None else speaking[:len(head)]))
+            head, model.speaking(rows, len(head))))
     head, band = np.concatenate(heads), np.concatenate(bands)
     target = np.concatenate([t for _, _, t in material]).astype(np.float64).std(axis=0)
     gain = solve_gain(head, band, target)

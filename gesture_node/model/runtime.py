@@ -259,12 +259,16 @@ class GestureModel:
             return centered_rows
         return self.features(audio_16k)[:len(centered_rows)]
 
-    def speaking(self, rows):
-        """Return the (T,) speech flags of raw feature rows (their prosody channel), or None."""
+    def speaking(self, rows, n=None):
+        """
+        Return the speech flags of raw feature rows (their prosody channel), or None.
+
+        ``n``: only the first n rows' flags (None: all of them).
+        """
         column = self.front_end.speech_column
         if column is None:
             return None
-        return np.asarray(rows)[:, column] > 0.5
+        return np.asarray(rows)[:n, column] > 0.5
 
     def streaming_features(self):
         """Return a fresh :class:`gesture_node.audio.front_end.StreamingFrontEnd` for it."""
@@ -458,6 +462,17 @@ class GestureModel:
                                else None) if f is not None]
         return smoothing.FilterChain(filters) if filters else None
 
+    def filter_motion(self, rows, body, hands):
+        """
+        Return (body, hands) of one whole clip through fresh :meth:`motion_filters`.
+
+        ``rows``: the clip's raw feature rows (their speech flags gate the head boost).
+        """
+        filters = self.motion_filters()
+        if filters is None or not len(body):
+            return body, hands
+        return filters.push_parts(body, hands, self.speaking(rows, len(body)))
+
     def generate(self, mfcc, chunk_frames=None, sigma=None, on_skeleton=True):
         """
         Raw (T, 28) features (32 with prosody: :meth:`features`) -> a GestureSequence of T frames.
@@ -470,11 +485,7 @@ class GestureModel:
         sigma = self.smoothing_sigma if sigma is None else sigma
         face, body, hands = self.run_features(mfcc, chunk_frames)
         body, hands = smoothing.smooth_offline(body, sigma), smoothing.smooth_offline(hands, sigma)
-        filters = self.motion_filters()
-        if filters is not None and len(body):
-            speaking = self.speaking(mfcc)
-            body, hands = filters.push_parts(
-                body, hands, None if speaking is None else speaking[:len(body)])
+        body, hands = self.filter_motion(mfcc, body, hands)
         seq = frames.GestureSequence.from_decoder_vectors(face, body, hands)
         if on_skeleton:
             seq.body, seq.hands = skeleton.constrain_to_skeleton(seq.body, seq.hands)
