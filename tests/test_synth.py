@@ -530,10 +530,7 @@ def test_room_chain_is_drawn_from_the_seed_and_recorded(loaded):
     assert 0.3 < np.mean([c['reverb'] is not None for c in chains]) < 0.7
     manifest, clip_list = loaded
     assert manifest['audio']['recording_chain']['noise']['snr_db'] == list(room.SNR_DB)
-    assert 0.18 < np.mean([c['phone'] for c in chains]) < 0.42
-    lines = [c for c in chains if c['phone']]      # a telephone line always has its hiss
-    assert all(c['noise'] and room.PHONE_SNR_DB[0] <= c['noise']['snr_db'] <= room.PHONE_SNR_DB[1]
-               for c in lines)
+    assert 0.05 < np.mean([c['phone'] for c in chains]) < 0.3
     for clip in clip_list:
         assert set(clip.meta['recording']) == {'reverb', 'band', 'phone', 'noise', 'gain_db'}
 

@@ -28,10 +28,9 @@ clip is heard through one random recording chain, drawn from the clip's own gene
    and low-pass at ``LOWPASS_HZ`` (laptop, headset and telephone-like channels); or, with
    probability ``P_PHONE``, a telephone / radio line instead: 4th-order band-pass
    ``PHONE_BAND_HZ``, resampled to 8 kHz and back, mu-law coded (narrow-band speech);
-3. noise floor (probability ``P_NOISE``; always on a telephone line): coloured noise (spectral
-   slope 1/f^beta, beta in {0, 1, 2}: white, pink, brown), ``SNR_DB`` below the active speech
-   level (``PHONE_SNR_DB`` on a telephone line: a line's hiss), plus mains hum (50 or 60 Hz and
-   harmonics) with probability ``P_HUM``;
+3. noise floor (probability ``P_NOISE``): coloured noise (spectral slope 1/f^beta, beta in
+   {0, 1, 2}: white, pink, brown), ``SNR_DB`` below the active speech level, plus mains hum
+   (50 or 60 Hz and harmonics) with probability ``P_HUM``;
 4. the loudness normalisation of the training format (active speech at -20 dBFS), then, with
    probability ``P_GAIN``, a level change in ``GAIN_DB`` (a live microphone is not normalised).
 
@@ -50,10 +49,9 @@ WET = (0.1, 0.5)
 P_BAND = 0.5
 HIGHPASS_HZ = (50.0, 250.0)
 LOWPASS_HZ = (3400.0, 7500.0)
-P_PHONE = 0.3
+P_PHONE = 0.15
 PHONE_BAND_HZ = (300.0, 3400.0)
 PHONE_RATE = 8000
-PHONE_SNR_DB = (8.0, 20.0)
 P_NOISE = 0.85
 SNR_DB = (8.0, 45.0)
 P_HUM = 0.15
@@ -66,21 +64,16 @@ def draw(rng):
     def maybe(p, value):
         return value() if rng.random() < p else None
 
-    reverb = maybe(P_REVERB, lambda: {'rt60_s': round(float(rng.uniform(*RT60_S)), 3),
-                                      'wet': round(float(rng.uniform(*WET)), 3)})
-    band = maybe(P_BAND, lambda: {'highpass_hz': round(float(rng.uniform(*HIGHPASS_HZ))),
-                                  'lowpass_hz': round(float(rng.uniform(*LOWPASS_HZ)))})
-    phone = bool(rng.random() < P_PHONE)
-    snr = PHONE_SNR_DB if phone else SNR_DB
     return {
-        'reverb': reverb,
-        'band': band,
-        'phone': phone,
-        'noise': maybe(1.0 if phone else P_NOISE,
-                       lambda: {'snr_db': round(float(rng.uniform(*snr)), 1),
-                                'beta': int(rng.integers(0, 3)),
-                                'hum_hz': (int(rng.choice([50, 60]))
-                                           if rng.random() < P_HUM else None)}),
+        'reverb': maybe(P_REVERB, lambda: {'rt60_s': round(float(rng.uniform(*RT60_S)), 3),
+                                           'wet': round(float(rng.uniform(*WET)), 3)}),
+        'band': maybe(P_BAND, lambda: {'highpass_hz': round(float(rng.uniform(*HIGHPASS_HZ))),
+                                       'lowpass_hz': round(float(rng.uniform(*LOWPASS_HZ)))}),
+        'phone': bool(rng.random() < P_PHONE),
+        'noise': maybe(P_NOISE, lambda: {'snr_db': round(float(rng.uniform(*SNR_DB)), 1),
+                                         'beta': int(rng.integers(0, 3)),
+                                         'hum_hz': (int(rng.choice([50, 60]))
+                                                    if rng.random() < P_HUM else None)}),
         'gain_db': maybe(P_GAIN, lambda: round(float(rng.uniform(*GAIN_DB)), 1)),
     }
 
@@ -161,8 +154,7 @@ def describe():
             'band': {'p': P_BAND, 'highpass_hz': list(HIGHPASS_HZ),
                      'lowpass_hz': list(LOWPASS_HZ)},
             'phone': {'p': P_PHONE, 'band_hz': list(PHONE_BAND_HZ), 'rate': PHONE_RATE,
-                      'coding': 'mu-law 255', 'snr_db': list(PHONE_SNR_DB)},
-            'noise': {'p': P_NOISE, 'p_on_a_phone_line': 1.0, 'snr_db': list(SNR_DB),
-                      'beta': [0, 1, 2], 'p_hum': P_HUM},
+                      'coding': 'mu-law 255'},
+            'noise': {'p': P_NOISE, 'snr_db': list(SNR_DB), 'beta': [0, 1, 2], 'p_hum': P_HUM},
             'gain': {'p': P_GAIN, 'gain_db': list(GAIN_DB)},
             'order': 'reverb, band, phone, noise, normalize_loudness (-20 dBFS), gain'}
