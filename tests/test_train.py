@@ -34,6 +34,7 @@ from gesture_node import skeleton  # noqa: E402
 from gesture_node.audio import features  # noqa: E402
 from gesture_node.audio import live_prosody  # noqa: E402
 from gesture_node.data import clips  # noqa: E402
+from gesture_node.data import dataset as dataset_mod  # noqa: E402
 from gesture_node.errors import GestureError  # noqa: E402
 from gesture_node.model import baselines  # noqa: E402
 from gesture_node.model import export  # noqa: E402
@@ -564,6 +565,36 @@ def test_prosody_model_fine_tuned_from_an_mfcc_model(toy_data, tmp_path):
     assert live['features']['prosody'] == live_prosody.config()
     model = runtime.GestureModel.load(str(tmp_path / 'live.onnx'))
     assert model.front_end.live_prosody and model.input_dim == 32
+
+
+def test_channel_mean_fine_tune_exports_it_and_keeps_it(toy_data, tmp_path):
+    """model.channel_mean: the rows trained on are the ones the exported card's runtime makes."""
+    base = str(tmp_path / 'base')
+    trainer.train(toy_data, base, progress=False,
+                  config=tiny_config(tmp_path, method='regression', model={'prosody': True}))
+    plain = cli.export_run(base, str(tmp_path / 'plain.onnx'))
+    assert 'channel_mean' not in plain['input_normalization']
+    run = str(tmp_path / 'moved')
+    cfg = tiny_config(tmp_path, method='regression', model={'prosody': True, 'channel_mean': True})
+    trainer.train(toy_data, run, init_model=str(tmp_path / 'plain.onnx'), config=cfg,
+                  progress=False)
+    card = cli.export_run(run, str(tmp_path / 'moved.onnx'))
+    entry = card['input_normalization']['channel_mean']
+    assert card['model_config']['channel_mean'] and entry['speech_column'] == 31
+    assert batches.feature_name(yaml.safe_load(open(cfg)) | {'method': 'regression'}) == \
+        'mfcc_prosody+channel_mean'
+    model = runtime.GestureModel.load(str(tmp_path / 'moved.onnx'))
+    speech = clips.load_clip(clips.clip_paths(toy_data)[0]).audio
+    rows = model.features(speech)
+    moved = dataset_mod.FEATURES['mfcc_prosody+channel_mean'](speech)
+    np.testing.assert_allclose(model.input_normalizer.apply(rows),
+                               (moved - model.input_normalizer.mean) / model.input_normalizer.std,
+                               atol=1e-4)
+    # fine-tuned again with a config that does not name it, the model keeps it
+    trainer.train(toy_data, str(tmp_path / 'again'), init_model=str(tmp_path / 'moved.onnx'),
+                  config=tiny_config(tmp_path, method='regression'), progress=False)
+    again = cli.export_run(str(tmp_path / 'again'), str(tmp_path / 'again.onnx'))
+    assert again['model_config']['channel_mean'] and 'channel_mean' in again['input_normalization']
 
 
 # -- bad input --------------------------------------------------------------------------------

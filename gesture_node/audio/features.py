@@ -50,6 +50,7 @@ per-column mean/std that travel with a model.
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from gesture_node.audio import channel_mean
 from gesture_node.errors import GestureError
 from gesture_node.frames import FPS
 
@@ -316,11 +317,14 @@ class FeatureNormalizer:
     """
     Per-column standardisation (x - mean) / std of (T, D) features; std floored at 1e-3.
 
-    D is 28 (MFCC) or, for a model that also reads the prosody channels, 32.
+    D is 28 (MFCC) or, for a model that also reads the prosody channels, 32. With a
+    ``channel`` (:class:`gesture_node.audio.channel_mean.ChannelMean`) the static MFCC are
+    first moved by their recent channel mean: a row then depends on the ``history`` rows
+    before it too, which a stream passes as ``context``.
     """
 
-    def __init__(self, mean, std):
-        """Hold ``mean`` and ``std``, each of shape (D,)."""
+    def __init__(self, mean, std, channel=None):
+        """Hold ``mean`` and ``std``, each of shape (D,), and the channel mean (or None)."""
         mean = np.asarray(mean, dtype=np.float64)
         std = np.asarray(std, dtype=np.float64)
         if mean.ndim != 1 or mean.size < FEATURE_DIM or std.shape != mean.shape:
@@ -331,26 +335,38 @@ class FeatureNormalizer:
                 raise GestureError(f'feature normaliser: {name} has NaN or inf values')
         self.mean = mean.astype(np.float32)
         self.std = np.maximum(std, STD_FLOOR).astype(np.float32)
+        self.channel = channel
 
-    def apply(self, x):
-        """Normalise (T, D) features; return float32."""
+    @property
+    def history(self):
+        """Return the rows before a row that its normalised value depends on (0: none)."""
+        return self.channel.history if self.channel is not None else 0
+
+    def apply(self, x, context=0):
+        """Normalise (T, D) features; return float32 rows ``x[context:]`` (the rest: history)."""
         x = np.asarray(x, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != len(self.mean):
             raise GestureError(f'features have shape {x.shape}, expected (T, {len(self.mean)})')
+        x = self.channel.apply(x, context) if self.channel is not None else x[context:]
         return (x - self.mean) / self.std
 
     def to_dict(self):
-        """JSON-ready {'mean': [...], 'std': [...]} (for the model card)."""
-        return {'mean': [float(v) for v in self.mean], 'std': [float(v) for v in self.std]}
+        """JSON-ready {'mean': [...], 'std': [...][, 'channel_mean': {...}]} (for the card)."""
+        d = {'mean': [float(v) for v in self.mean], 'std': [float(v) for v in self.std]}
+        if self.channel is not None:
+            d['channel_mean'] = self.channel.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, d):
         """Inverse of ``to_dict``; GestureError if keys are missing or the shapes are wrong."""
         if not isinstance(d, dict) or 'mean' not in d or 'std' not in d:
             raise GestureError('feature normaliser: expected a dict with "mean" and "std"')
+        channel = (channel_mean.ChannelMean.from_dict(d['channel_mean'])
+                   if d.get('channel_mean') is not None else None)
         try:
             return cls(np.asarray(d['mean'], dtype=np.float64),
-                       np.asarray(d['std'], dtype=np.float64))
+                       np.asarray(d['std'], dtype=np.float64), channel)
         except (TypeError, ValueError) as e:
             raise GestureError(f'feature normaliser: mean/std are not numbers ({e})') from None
 

@@ -37,6 +37,7 @@ import os
 import numpy as np
 
 from gesture_node import frames
+from gesture_node.audio import channel_mean
 from gesture_node.audio import features
 from gesture_node.audio import front_end
 from gesture_node.audio import io
@@ -52,6 +53,18 @@ ARRAYS = ('mfcc',) + PARTS + tuple(f'{p}_mask' for p in PARTS)
 FEATURES = {'mfcc': features.mfcc, 'mfcc_live': features.live_mfcc,
             'mfcc_prosody': front_end.FrontEnd(prosody=True).compute,
             'mfcc_live_prosody': front_end.FrontEnd('backward', prosody=True).compute}
+CHANNEL_MEAN = '+channel_mean'    # a FEATURES name with it: the rows moved by their channel mean
+
+
+def _moved(compute, speech_column):
+    moved = channel_mean.ChannelMean(speech_column)
+    return lambda audio: moved.apply(compute(audio))
+
+
+FEATURES.update({name + CHANNEL_MEAN: _moved(compute, speech)
+                 for (name, compute), speech in zip(list(FEATURES.items()), (
+                     None, None, front_end.FrontEnd(prosody=True).speech_column,
+                     front_end.FrontEnd('backward', prosody=True).speech_column))})
 
 log = logging.getLogger(__name__)
 

@@ -25,7 +25,9 @@ Fields (all required):
   ``prosody`` (the settings of :mod:`gesture_node.audio.prosody_features`, or for a live model
   of :mod:`gesture_node.audio.live_prosody`) only for a network that reads the 4 prosody
   channels after the MFCC (``feature_dim`` 32; see :mod:`gesture_node.audio.front_end`),
-* ``input_normalization``: ``mean``/``std`` of the 28 (or 32) features,
+* ``input_normalization``: ``mean``/``std`` of the 28 (or 32) features, and for a network
+  trained with ``model_config.channel_mean`` the ``channel_mean`` its static MFCC are moved by
+  first (:mod:`gesture_node.audio.channel_mean`: frames of history, weights, reference),
 * ``output_normalization``: ``mean``/``std`` per decoder (``face`` 52, ``body`` 42, ``hands`` 126);
   the network predicts (x - mean) / std,
 * ``model_config`` (model.ModelConfig.to_dict()), ``receptive_field``, ``pooling_factor``,
@@ -334,6 +336,11 @@ def check_card(card, where):
         raise GestureError(f'{where}: input_normalization: {e}') from None
     if not isinstance(card['model_config'], dict):
         raise GestureError(f'{where}: model_config must be a JSON object')
+    if bool(card['model_config'].get('channel_mean')) != (normalizer.channel is not None):
+        raise GestureError(f'{where}: model_config.channel_mean is '
+                           f'{bool(card["model_config"].get("channel_mean"))} but '
+                           f'input_normalization has {"a" if normalizer.channel else "no"} '
+                           f'channel_mean entry')
     extra = conditioning_dim(card)
     if len(normalizer.mean) != expected['feature_dim'] + extra:
         raise GestureError(f'{where}: input_normalization has {len(normalizer.mean)} features, '

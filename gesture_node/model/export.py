@@ -157,6 +157,7 @@ def plausible_normalization(seed=0, feature_dim=features.FEATURE_DIM):
 def export_random_model(config, path, seed=0):
     """Export a seeded random model (for tests and benchmarks) with its card; return ``path``."""
     input_norm, output_norm = plausible_normalization(seed, config.in_dim)
+    input_norm.channel = config.channel()
     export_onnx(random_generator(config, seed), config, path, input_norm, output_norm,
                 training_info={'data': 'none: random weights (tests and benchmarks)',
                                'seed': seed},

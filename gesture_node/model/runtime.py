@@ -216,7 +216,8 @@ class GestureModel:
                                f'its front end ({self.front_end.name}) {self.front_end.dim}'
                                + (f' + {n_cond} conditioning' if n_cond else ''))
         self.input_normalizer = features.FeatureNormalizer(full.mean[:self.input_dim],
-                                                           full.std[:self.input_dim])
+                                                           full.std[:self.input_dim],
+                                                           full.channel)
         self._condition_mean = full.mean[self.input_dim:]
         self._condition_std = full.std[self.input_dim:]
         self.styles, self.default_style, self.energy_range = card_mod.card_conditioning(card)
@@ -421,21 +422,28 @@ class GestureModel:
         if base % p or not base <= first <= stop <= base + len(rows):
             raise GestureError(f'run_windowed: frames [{first}, {stop}) are not in rows '
                                f'[{base}, {base + len(rows)}) starting on the pooling grid')
-        if first < stop and max(0, first - r) // p * p < base:
+        if first < stop and self.first_row_needed(first) < base:
             raise GestureError(f'run_windowed: frame {first} needs rows from '
-                               f'{max(0, first - r) // p * p}, the first is {base}')
+                               f'{self.first_row_needed(first)}, the first is {base}')
         end = base + len(rows)
         columns = ([], [], [])
         for t in range(first, stop):
             a = max(0, t - r) // p * p
             b = min(end, t + ahead + 1)
+            h = max(0, a - self.input_normalizer.history)
             window = features.centred_deltas_in_window(rows[a - base:b - base])
-            outputs = self._run_window(self.input_normalizer.apply(window).astype(np.float32))
+            x = np.concatenate([rows[h - base:a - base], window]) if h < a else window
+            outputs = self._run_window(self.input_normalizer.apply(x, a - h).astype(np.float32))
             for column, o in zip(columns, outputs):
                 column.append(o[t - a])
         return self._physical([np.array(column, np.float32).reshape(
             len(column), len(self.output_normalizers[name]))
             for name, column in zip(OUTPUT_NAMES, columns)])
+
+    def first_row_needed(self, t):
+        """Return the first raw row a windowed model's frame ``t`` reads (window and history)."""
+        a = max(0, t - self.receptive_field) // self.pooling_factor * self.pooling_factor
+        return max(0, a - self.input_normalizer.history)
 
     def stroke_emphasis(self):
         """

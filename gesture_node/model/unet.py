@@ -65,6 +65,7 @@ from torch import nn
 import torch.nn.functional as F  # noqa: N812
 
 from gesture_node import frames
+from gesture_node.audio import channel_mean
 from gesture_node.audio import front_end
 from gesture_node.errors import GestureError
 
@@ -96,6 +97,7 @@ class ModelConfig:
     prosody: bool = False        # reads the 4 prosody channels after the MFCC
     styles: tuple = ()           # conditioning: one constant one-hot channel per style, then
     energy: bool = False         # ... one channel of the teacher's energy
+    channel_mean: bool = False   # static MFCC moved by their recent mean (audio/channel_mean.py)
 
     def __post_init__(self):
         for name, n in (('encoder_widths', ENCODER_BLOCKS), ('decoder_widths', DECODER_BLOCKS),
@@ -128,6 +130,9 @@ class ModelConfig:
         if not isinstance(self.energy, bool):
             raise GestureError(f'model config: energy must be true or false, not '
                                f'{self.energy!r}')
+        if not isinstance(self.channel_mean, bool):
+            raise GestureError(f'model config: channel_mean must be true or false, not '
+                               f'{self.channel_mean!r}')
         reads = front_end.FrontEnd(self.deltas, self.prosody).dim + self.conditioning_dim
         if self.in_dim == front_end.FrontEnd().dim and reads != self.in_dim:
             self.in_dim = reads      # the default width, widened for the prosody channels
@@ -144,6 +149,13 @@ class ModelConfig:
     def live(self):
         """Tell whether the future input is bounded (a model for microphones)."""
         return self.lookahead != SYMMETRIC
+
+    def channel(self):
+        """Return the ChannelMean the network's input goes through, or None."""
+        if not self.channel_mean:
+            return None
+        speech = front_end.FrontEnd(self.deltas, self.prosody).speech_column
+        return channel_mean.ChannelMean(speech)
 
     @property
     def deltas(self):

@@ -118,6 +118,7 @@ class StreamingGenerator:
         sigma = self.sigma
         self.on_skeleton = on_skeleton
         self._buffer = np.zeros((0, model.input_dim), np.float32)  # normalised (windowed: raw)
+        self._history = np.zeros((0, model.input_dim), np.float32)  # raw rows before the last
         self._buffer_start = 0       # absolute index of _buffer[0], a multiple of self.pooling
         self._available = 0          # features received so far
         self._next = 0               # next raw frame to compute
@@ -152,7 +153,7 @@ class StreamingGenerator:
             if flags is not None:
                 self._flags.extend(flags.tolist())
             if not self.model.windowed:
-                rows = self.model.input_normalizer.apply(rows).astype(np.float32)
+                rows = self._normalise(rows)
             self._buffer = np.concatenate([self._buffer, rows])
             self._available += len(rows)
         return self._advance(self._available - self.lookahead, final=False)
@@ -187,6 +188,15 @@ class StreamingGenerator:
         if self.on_skeleton and len(out):
             out = _on_skeleton(out)
         return out
+
+    def _normalise(self, rows):
+        """Normalise new raw rows, with the raw rows before them the card's history needs."""
+        normalizer = self.model.input_normalizer
+        if not normalizer.history:
+            return normalizer.apply(rows).astype(np.float32)
+        joined = np.concatenate([self._history, rows])
+        self._history = joined[-normalizer.history:]
+        return normalizer.apply(joined, len(joined) - len(rows)).astype(np.float32)
 
     def _compute(self, start, end, final):
         """Run the network on the window covering raw frames [start, end)."""
@@ -241,7 +251,10 @@ class StreamingGenerator:
 
     def _trim(self):
         """Drop features no future window needs (keeps the buffer bounded)."""
-        keep_from = max(0, self._next - self.receptive_field) // self.pooling * self.pooling
+        if self.model.windowed:      # raw rows: the window and its normalisation's history
+            keep_from = self.model.first_row_needed(self._next) // self.pooling * self.pooling
+        else:
+            keep_from = max(0, self._next - self.receptive_field) // self.pooling * self.pooling
         if keep_from > self._buffer_start:
             self._buffer = self._buffer[keep_from - self._buffer_start:]
             self._buffer_start = keep_from

@@ -45,8 +45,10 @@ def feature_name(cfg):
         return 'mfcc'
     live = cfg['model'].get('lookahead', -1) >= 0
     if cfg['model'].get('prosody', False):
-        return 'mfcc_live_prosody' if live else 'mfcc_prosody'
-    return 'mfcc_live' if live else 'mfcc'
+        name = 'mfcc_live_prosody' if live else 'mfcc_prosody'
+    else:
+        name = 'mfcc_live' if live else 'mfcc'
+    return name + (dataset_mod.CHANNEL_MEAN if cfg['model'].get('channel_mean') else '')
 
 
 def teacher_model_path(name):
@@ -155,9 +157,10 @@ def stats_from_json(d):
             for k, v in d.items()}
 
 
-def normalizers(stats):
-    """(FeatureNormalizer, {part: TargetNormalizer}) of the run's stats."""
-    input_norm = features.FeatureNormalizer(stats['mfcc']['mean'], stats['mfcc']['std'])
+def normalizers(stats, channel=None):
+    """(FeatureNormalizer, {part: TargetNormalizer}) of the run's stats (and channel mean)."""
+    input_norm = features.FeatureNormalizer(stats['mfcc']['mean'], stats['mfcc']['std'],
+                                            channel)
     output_norm = {p: card_mod.TargetNormalizer(stats[p]['mean'], stats[p]['std'], p)
                    for p in PARTS}
     return input_norm, output_norm

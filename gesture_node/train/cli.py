@@ -58,7 +58,8 @@ def export_run(run_dir, path, checkpoint='best', name=None, smoothing_sigma=None
     generator, _ = baselines.build_models(cfg['method'], model_config(cfg), lstm_config(cfg))
     load_state(generator, state['generator'], 'generator', ckpt)
     stats = stats_from_json(state['stats'])
-    input_norm, output_norm = normalizers(stats)
+    channel = model_config(cfg).channel() if cfg['method'] != 'lstm' else None
+    input_norm, output_norm = normalizers(stats, channel)
     info = dict(state['data_info'])
     info.update({
         'method': cfg['method'], 'iterations': state['iteration'],

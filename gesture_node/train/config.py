@@ -27,7 +27,7 @@ from gesture_node.model import unet as model_mod
 
 
 MODEL_KEYS = ('encoder_widths', 'decoder_widths', 'discriminator_widths', 'out_kernel',
-              'lookahead', 'prosody', 'styles', 'energy')
+              'lookahead', 'prosody', 'styles', 'energy', 'channel_mean')
 
 DEFAULTS = {
     'method': 'paper',

@@ -97,13 +97,23 @@ def _run_checkpoint(run_dir):
     return path if os.path.isfile(path) else os.path.join(folder, 'last.pt')
 
 
-def reads_prosody(init_model):
-    """Tell whether --init-model (an exported model or a run folder) reads the prosody channels."""
+def _init_model_option(init_model, key):
+    """Return ``model.<key>`` of --init-model (an exported model or a run folder), or False."""
     if os.path.isdir(init_model):
         config = load_checkpoint(_run_checkpoint(init_model), 'cpu')['config']
-        return bool(config['model'].get('prosody', False))
+        return bool(config['model'].get(key, False))
     card, _ = card_mod.load_model_files(init_model)
-    return bool(card['model_config'].get('prosody', False))
+    return bool(card['model_config'].get(key, False))
+
+
+def moves_channel_mean(init_model):
+    """Tell whether --init-model reads rows moved by their channel mean (model.channel_mean)."""
+    return _init_model_option(init_model, 'channel_mean')
+
+
+def reads_prosody(init_model):
+    """Tell whether --init-model (an exported model or a run folder) reads the prosody channels."""
+    return _init_model_option(init_model, 'prosody')
 
 
 def _as_prosody(generator, prosody):
@@ -172,7 +182,8 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
             cfg = merge_config(cfg, {'model': {'lookahead': generator.config.lookahead,
                                                'prosody': generator.config.prosody,
                                                'styles': list(generator.config.styles),
-                                               'energy': generator.config.energy}},
+                                               'energy': generator.config.energy,
+                                               'channel_mean': wanted_model['channel_mean']}},
                                path_for_errors)
         return (gen_state, state.get('discriminator') if same_disc else None,
                 _prosody_stats(stats_from_json(state['stats']), train_data), cfg)
@@ -195,5 +206,6 @@ def init_from(init_model, cfg, device, train_data, path_for_errors):
     unfold_batchnorm(generator, calibration)
     model_keys = {k: v for k, v in generator.config.to_dict().items() if k in MODEL_KEYS}
     model_keys['discriminator_widths'] = cfg['model']['discriminator_widths']
+    model_keys['channel_mean'] = cfg['model']['channel_mean']      # the run's, not the card's
     cfg = merge_config(cfg, {'model': model_keys}, path_for_errors)
     return generator.state_dict(), None, stats, cfg

@@ -88,6 +88,7 @@ from gesture_node.train.config import model_config
 from gesture_node.train.config import saved_config
 from gesture_node.train.finetune import init_conditioning
 from gesture_node.train.finetune import init_from
+from gesture_node.train.finetune import moves_channel_mean
 from gesture_node.train.finetune import reads_prosody
 from gesture_node.train.progress import RunLog
 from gesture_node.train.progress import SHORT_NAMES
@@ -177,6 +178,9 @@ def _train(data, run_dir, config, resume, init_model, device, seed, iterations, 
             # a model that reads the prosody channels keeps them (it cannot be narrowed); made
             # live, it reads the live ones (audio.live_prosody)
             cfg = merge_config(cfg, {'model': {'prosody': True}}, 'the init model')
+        if init_model is not None and moves_channel_mean(init_model):
+            # so does one trained on channel-moved rows: dropping it would change what it hears
+            cfg = merge_config(cfg, {'model': {'channel_mean': True}}, 'the init model')
         if init_model is not None and not (cfg['model']['styles'] or cfg['model']['energy']):
             styles, energy = init_conditioning(init_model)      # a conditioned model stays so
             if styles or energy:
