@@ -18,6 +18,9 @@ model:                      # U-Net generator and discriminator channel widths (
   styles: []                # conditioning: one constant one-hot input channel per teacher style
                             # (the clip's meta style; config/train/styles.yaml)
   energy: false             # true: one more channel, the clip's teacher energy (0..2)
+  channel_mean: false       # true: each row's static MFCC moved by the mean of the 3 s
+                            # before it (a microphone's or a phone line's colour;
+                            # config/train/channel_mean.yaml)
 
 lstm:                       # method lstm only: one LSTM + linear layer per modality
   hidden: 200
