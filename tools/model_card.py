@@ -37,7 +37,7 @@ BLOCK = re.compile(r'(<!-- generated: (?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)'
                    r'(<!-- end generated -->)', re.S)
 SPEECH_ROWS = ('default', 'previous-default', 'teacher', 'wrong audio', 'mean pose')
 ROW_NAMES = {'default': '**default** (shipped)',
-             'previous-default': 'previous default (head terms, before the energy change)',
+             'previous-default': 'previous default (the energy change, before the channel mean)',
              'teacher': 'the motion teacher',
              'wrong audio': 'real motion, wrong audio',
              'mean pose': 'mean pose', 'ground truth': 'ground truth (motion capture)',
