@@ -361,7 +361,10 @@ def default_recipe(card):
                         d=card['model_config']['decoder_widths'],
                         n=card['model_config']['in_dim'], rf=card['receptive_field'],
                         c=(f' + {len(card["model_config"].get("styles", []))} style + 1 energy'
-                           if card['model_config'].get('energy') else ''))],
+                           if card['model_config'].get('energy') else ''))
+         + (f'; the static MFCC moved by their channel mean (the speech mean of the '
+            f'{card["input_normalization"]["channel_mean"]["frames"]} frames before each row, '
+            f'model.channel_mean)' if card['input_normalization'].get('channel_mean') else '')],
         *([['styles and energy', f'{", ".join(card["conditioning"]["styles"])} (default '
                                  f'{card["conditioning"]["default_style"]}); energy '
                                  f'{card["conditioning"]["energy_range"][0]:g}–'
