@@ -71,7 +71,8 @@ def test_a_stream_with_its_history_computes_what_the_whole_clip_does(n, cuts):
         start = stop
         if start == n:
             break
-    np.testing.assert_array_equal(np.concatenate(parts), whole)
+    # the same sums over the same rows; their order inside numpy's reduction is not promised
+    np.testing.assert_allclose(np.concatenate(parts), whole, rtol=0, atol=1e-4)
 
 
 def test_a_telephone_line_moves_the_static_mfcc_less_than_half_as_far(tmp_path):
