@@ -50,21 +50,19 @@ MIN_COVERAGE = 0.5        # keep a window if at least one part's mask mean reach
 DEFAULT_ENERGY = 1.0      # the teacher energy of a clip that records none
 PARTS = ('face', 'body', 'hands')
 ARRAYS = ('mfcc',) + PARTS + tuple(f'{p}_mask' for p in PARTS)
-FEATURES = {'mfcc': features.mfcc, 'mfcc_live': features.live_mfcc,
-            'mfcc_prosody': front_end.FrontEnd(prosody=True).compute,
-            'mfcc_live_prosody': front_end.FrontEnd('backward', prosody=True).compute}
+FRONT_ENDS = {'mfcc': front_end.FrontEnd(), 'mfcc_live': front_end.FrontEnd('backward'),
+              'mfcc_prosody': front_end.FrontEnd(prosody=True),
+              'mfcc_live_prosody': front_end.FrontEnd('backward', prosody=True)}
 CHANNEL_MEAN = '+channel_mean'    # a FEATURES name with it: the rows moved by their channel mean
 
 
-def _moved(compute, speech_column):
-    moved = channel_mean.ChannelMean(speech_column)
-    return lambda audio: moved.apply(compute(audio))
+def _moved(fe):
+    moved = channel_mean.ChannelMean(fe.speech_column)
+    return lambda audio: moved.apply(fe.compute(audio))
 
 
-FEATURES.update({name + CHANNEL_MEAN: _moved(compute, speech)
-                 for (name, compute), speech in zip(list(FEATURES.items()), (
-                     None, None, front_end.FrontEnd(prosody=True).speech_column,
-                     front_end.FrontEnd('backward', prosody=True).speech_column))})
+FEATURES = {**{name: fe.compute for name, fe in FRONT_ENDS.items()},
+            **{name + CHANNEL_MEAN: _moved(fe) for name, fe in FRONT_ENDS.items()}}
 
 log = logging.getLogger(__name__)
 
