@@ -113,6 +113,7 @@ class LiveCapture:
         self.resampler = StreamingResampler(self.sample_rate, SAMPLE_RATE)
         self.mfcc = (front_end or front_end_mod.FrontEnd(deltas)).streaming()
         self._queue = deque()
+        self._arrived = threading.Event()   # set by the PortAudio callback, cleared by wait()
         self._lock = threading.Lock()
         self._stream = None
         self._generation = 0
@@ -148,6 +149,7 @@ class LiveCapture:
             delay = None    # implausible: some host APIs (ALSA via PulseAudio) misreport it
         self._queue.append(_Block(generation, now, indata.copy(), delay,
                                   bool(status.input_overflow)))
+        self._arrived.set()
 
     def _finished(self, generation):
         if generation == self._generation:
@@ -235,6 +237,17 @@ class LiveCapture:
             self.state = 'closed'
 
     # -- processing -----------------------------------------------------------------------------
+    def wait(self, timeout):
+        """
+        Block until audio has been queued since the last wait, or ``timeout`` s have passed.
+
+        The thread that calls :meth:`poll` waits here between polls: it wakes once per capture
+        block while audio flows, and every ``timeout`` s to watch the device when none does.
+        A block queued before the flag is cleared is still in the queue for the next poll.
+        """
+        self._arrived.wait(timeout)
+        self._arrived.clear()
+
     def poll(self):
         """Process queued audio, watch the device; return [(rows (k, 28), first-row time)]."""
         out = []
@@ -315,8 +328,9 @@ class LiveCapture:
         x16 = self.resampler.push(np.concatenate([fill, x]))
         self._captured += fill.size + n
         speech = self.vad.push(x16)
-        if self.agc is not None:
-            x16 = self.agc.process(x16, speech)
+        agc = self.agc              # one read: set_agc may replace it from another thread
+        if agc is not None:
+            x16 = agc.process(x16, speech)
         rows = self.mfcc.push(x16)
         return [self._emit(rows)] if len(rows) else []
 

@@ -31,11 +31,15 @@ When the device disappears (it fails to open, the stream ends, or no audio arriv
 every ``reconnect_s`` seconds, doubling up to ``reconnect_max_s``; it recovers when the device
 is back.
 
-Cost: the node wakes once per capture block (20 ms) and rclpy's executor is most of what a wake
-costs, so it spins a SingleThreadedExecutor (one callback group: threads would only add
-hand-offs) and refreshes the diagnostics values REPORT_S apart, or at once when the state
-changes (its CPU share is a node benchmark figure in the README).
+Cost: audio is processed and published by a thread of the node's own that sleeps until the
+next capture block arrives (:meth:`LiveCapture.wait`), so rclpy's executor, whose wake was most
+of what a 50 Hz timer cost, wakes only for the diagnostics and parameters. Diagnostics values
+are refreshed REPORT_S apart, or at once when the state changes (the node's CPU share is a
+node benchmark figure in the README). An error in that thread ends the node as an error in a
+callback would: the executor's watchdog timer raises it.
 """
+
+import threading
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
@@ -50,6 +54,8 @@ from gesture_node.ros.shell import declare, live_features_param, mfcc_deltas_par
 from gesture_node.ros.shell import run_node
 
 REPORT_S = 0.25          # diagnostics values refreshed this often (published at 1 Hz)
+WATCH_S = 0.05           # the capture thread watches the device this often without audio
+WATCHDOG_S = 0.5         # the executor checks the capture thread this often
 
 PARAMS = (
     Param('device', '', "PortAudio input device: name, index, or '' for the default ('pulse' "
@@ -82,7 +88,7 @@ class MicrophoneNode(Node):
     """Publish audio/mfcc from a live input device."""
 
     def __init__(self, **kwargs):
-        """Declare the parameters, open the device, start the capture timer."""
+        """Declare the parameters, open the device, start the capture thread."""
         super().__init__('microphone', **kwargs)
         values = declare(self, PARAMS, self._apply)
         self.frame_id = values['frame_id']
@@ -102,8 +108,12 @@ class MicrophoneNode(Node):
         self._state = None
         self._reported_at = None
         self.capture.start()
-        period = min(values['block_ms'] / 1000.0, 0.02)
-        self.timer = self.create_timer(period, self._tick, callback_group=group)
+        self._stopping = threading.Event()
+        self._failure = None
+        self._worker = threading.Thread(target=self._capture_loop, name='microphone capture',
+                                        daemon=True)
+        self._worker.start()
+        self.watchdog = self.create_timer(WATCHDOG_S, self._check_worker, callback_group=group)
 
     def _now(self):
         return self.get_clock().now().nanoseconds * 1e-9
@@ -115,6 +125,22 @@ class MicrophoneNode(Node):
             self.capture.set_agc(value)
         elif name == 'vad_threshold_db':
             self.capture.vad.threshold_db = float(value)
+
+    def _capture_loop(self):
+        """Process and publish audio as it arrives, until the node stops (its own thread)."""
+        try:
+            while not self._stopping.is_set():
+                self.capture.wait(WATCH_S)
+                if not self._stopping.is_set():
+                    self._tick()
+        except Exception as e:  # any error: the executor raises it (_check_worker)
+            if not self._stopping.is_set() and self.context.ok():   # not a shutdown's
+                self._failure = e
+
+    def _check_worker(self):
+        """Raise, in the executor, what ended the capture thread (as a failed callback would)."""
+        if self._failure is not None:
+            raise self._failure
 
     def _tick(self):
         for rows, stamp in self.capture.poll():
@@ -152,7 +178,9 @@ class MicrophoneNode(Node):
                                 **stats)
 
     def destroy_node(self):
-        """Close the device, then destroy the node."""
+        """Stop the capture thread, close the device, then destroy the node."""
+        self._stopping.set()
+        self._worker.join(timeout=5.0)
         self.capture.close()
         super().destroy_node()
 
