@@ -192,6 +192,26 @@ def test_unknown_device_keeps_the_node_up_with_an_error(ros_context):
         node.destroy_node()
 
 
+def test_an_error_in_the_capture_thread_ends_the_node_as_a_callback_error_would(ros_context):
+    """The capture thread hands its error to the executor's watchdog; destroy joins it."""
+    node = MicrophoneNode(context=ros_context,
+                          parameter_overrides=overrides(device='no-such-microphone-xyz'))
+    try:
+        def broken():
+            raise RuntimeError('the resampler broke')
+        node.capture.poll = broken
+        assert wait_until(lambda: not node._worker.is_alive(), 5.0)
+        with pytest.raises(RuntimeError, match='the resampler broke'):
+            node._check_worker()
+    finally:
+        node.destroy_node()
+    node = MicrophoneNode(context=ros_context,
+                          parameter_overrides=overrides(device='no-such-microphone-xyz'))
+    node._check_worker()                              # a healthy thread: nothing to raise
+    node.destroy_node()
+    assert not node._worker.is_alive()
+
+
 def test_parameters_are_validated(ros_context):
     """Bad start values raise GestureError; live changes are checked and applied."""
     with pytest.raises(GestureError, match='sample_rate'):
