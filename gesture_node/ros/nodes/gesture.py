@@ -23,8 +23,10 @@ SingleThreadedExecutor: a network run takes a few ms, the subscription's depth o
 blocks covers seconds of it, and rclpy's MultiThreadedExecutor costs more CPU in its wait loop
 and thread hand-offs (figures in the README). Every frame is published
 with the audio time it belongs to (the block's first-row stamp + k/15 s), never now().
-gesture/markers shows each frame in RViz when the node clock reaches its stamp (scheduled
-frames are computed ahead of time). Diagnostics (1 Hz): frame rate, latency (publish time -
+gesture/markers shows each frame in RViz when the node clock reaches its stamp: scheduled
+frames (computed ahead of time) on a 30 Hz timer, live ones as they are published (their
+stamps have passed), so in live mode that timer only watches for timeouts, at 10 Hz (each wake
+of rclpy's executor costs; figures in docs/benchmarks.md). Diagnostics (1 Hz): frame rate, latency (publish time -
 stamp, p50/p95), compute per network run, mode, model, gaps, rejected blocks and late frames.
 """
 
@@ -50,7 +52,8 @@ from gesture_node.stream import gesture_stream
 
 RELIABLE_DEPTH = 10
 MFCC_DEPTH = 50          # sensor-data QoS, deeper: a burst of scheduled blocks is not dropped
-TICK_S = 1.0 / 30.0      # timeouts and markers
+TICK_S = 1.0 / 30.0      # timeouts and markers of frames computed ahead (scheduled mode)
+LIVE_TICK_S = 0.1        # live mode: timeouts only (its markers go out with its frames)
 REPORT_S = 1.0
 RECENT_S = 5.0           # rejected blocks / late frames this recent make the status WARN
 DISPLAY_FRAMES = 15 * 120
@@ -138,7 +141,8 @@ class GestureNode(Node):
         self._wake = self.create_guard_condition(self._process,
                                                  callback_group=self.inference_group)
         self.diagnostics = DiagnosticsPublisher(self, 'generator', hardware_id='onnxruntime-cpu')
-        self.timer = self.create_timer(TICK_S, self._tick, callback_group=self.inference_group)
+        self.timer = self.create_timer(LIVE_TICK_S if self.stream.mode == 'live' else TICK_S,
+                                       self._tick, callback_group=self.inference_group)
         s = self.stream
         self.get_logger().info(
             f'model {self.model.name} ({self.model.path}), {s.mode} mode: lookahead '
@@ -213,6 +217,8 @@ class GestureNode(Node):
             if (self.stream.utterances, self.stream.tail_rows_dropped) != events:
                 self.get_logger().info(self.stream.last_event)
             self._publish(parts)
+            if self.stream.mode == 'live':      # its frames' stamps have passed: show them now
+                self._show(self._now())
 
     # -- frames out -----------------------------------------------------------------------------
 
