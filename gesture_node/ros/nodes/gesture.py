@@ -26,8 +26,9 @@ with the audio time it belongs to (the block's first-row stamp + k/15 s), never 
 gesture/markers shows each frame in RViz when the node clock reaches its stamp: scheduled
 frames (computed ahead of time) on a 30 Hz timer, live ones as they are published (their
 stamps have passed), so in live mode that timer only watches for timeouts, at 10 Hz (each wake
-of rclpy's executor costs; figures in docs/benchmarks.md). Diagnostics (1 Hz): frame rate, latency (publish time -
-stamp, p50/p95), compute per network run, mode, model, gaps, rejected blocks and late frames.
+of rclpy's executor costs; figures in docs/benchmarks.md). Diagnostics (1 Hz): frame rate,
+latency (publish time - stamp, p50/p95), compute per network run, mode, model, gaps, rejected
+blocks and late frames.
 """
 
 from collections import deque
