@@ -22,7 +22,6 @@ backoff are exact and fast; tests/test_microphone_node.py runs it on a real Puls
 
 import shutil
 import threading
-import time
 import types
 
 from hypothesis import given, settings
@@ -344,20 +343,16 @@ def test_wait_wakes_for_a_queued_block_and_never_misses_one():
     capture = make_capture(card, clock)
     capture.start()
     stream = card.streams[-1]
-    stream.deliver(np.zeros(960), clock.t)            # queued before the wait: no sleep
-    began = time.monotonic()
-    capture.wait(30.0)
-    assert time.monotonic() - began < 15.0
+    stream.deliver(np.zeros(960), clock.t)            # queued before the wait
+    assert capture.wait(30.0)
     assert len(capture.poll()) == 0 and capture.state == 'running'
-    waiter = threading.Thread(target=capture.wait, args=(30.0,))
+    woken = []
+    waiter = threading.Thread(target=lambda: woken.append(capture.wait(30.0)))
     waiter.start()
-    stream.deliver(np.zeros(960), clock.t + 0.02)     # arrives while it sleeps
-    waiter.join(15.0)
-    assert not waiter.is_alive()
-    capture.wait(0.01)                                # nothing new: it times out
-    began = time.monotonic()
-    capture.wait(0.05)
-    assert time.monotonic() - began >= 0.04
+    stream.deliver(np.zeros(960), clock.t + 0.02)     # arrives while it sleeps (or just before)
+    waiter.join()
+    assert woken == [True]
+    assert not capture.wait(0.05)                     # nothing new: it times out
 
 
 def test_live_capture_parameter_ranges():

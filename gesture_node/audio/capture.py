@@ -241,12 +241,14 @@ class LiveCapture:
         """
         Block until audio has been queued since the last wait, or ``timeout`` s have passed.
 
-        The thread that calls :meth:`poll` waits here between polls: it wakes once per capture
-        block while audio flows, and every ``timeout`` s to watch the device when none does.
-        A block queued before the flag is cleared is still in the queue for the next poll.
+        Return whether audio was queued. The thread that calls :meth:`poll` waits here between
+        polls: it wakes once per capture block while audio flows, and every ``timeout`` s to
+        watch the device when none does. A block queued before the flag is cleared is still in
+        the queue for the next poll.
         """
-        self._arrived.wait(timeout)
+        arrived = self._arrived.wait(timeout)
         self._arrived.clear()
+        return arrived
 
     def poll(self):
         """Process queued audio, watch the device; return [(rows (k, 28), first-row time)]."""

@@ -430,7 +430,7 @@ class GestureModel:
         for t in range(first, stop):
             a = max(0, t - r) // p * p
             b = min(end, t + ahead + 1)
-            h = max(0, a - self.input_normalizer.history)
+            h = self.first_row_needed(t)
             window = features.centred_deltas_in_window(rows[a - base:b - base])
             x = np.concatenate([rows[h - base:a - base], window]) if h < a else window
             outputs = self._run_window(self.input_normalizer.apply(x, a - h).astype(np.float32))
